@@ -1,0 +1,388 @@
+//! Payload types. Enumerations are stored as `u8` codes (an invalid discriminant read from
+//! shared memory would be undefined behaviour; an unknown code is just `None`).
+
+use iceoryx2::prelude::ZeroCopySend;
+
+// ---------------------------------------------------------------------------------------------
+// Audio
+// ---------------------------------------------------------------------------------------------
+
+/// Channels one audio chunk can carry (NAO V6: 4; WAV replay: up to 8).
+pub const AUDIO_MAX_CHANNELS: usize = 8;
+/// Frames (samples per channel) one audio chunk can carry: 21 ms at 48 kHz.
+pub const AUDIO_MAX_FRAMES: usize = 1024;
+
+/// Sample format of the source, kept for diagnostics; samples are always f32 in [-1, 1].
+#[repr(u16)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SampleFormat {
+    S16 = 1,
+    S24 = 2,
+    S32 = 3,
+    F32 = 4,
+}
+
+impl SampleFormat {
+    pub fn from_code(code: u16) -> Option<SampleFormat> {
+        [Self::S16, Self::S24, Self::S32, Self::F32]
+            .into_iter()
+            .find(|f| *f as u16 == code)
+    }
+}
+
+/// A block of multi-channel audio, planar: channel `c` occupies
+/// `samples[c * AUDIO_MAX_FRAMES .. c * AUDIO_MAX_FRAMES + frames]`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("refsense::AudioChunk.v1")]
+pub struct AudioChunk {
+    pub sample_rate_hz: u32,
+    pub channels: u16,
+    /// [`SampleFormat`] code of the device or file.
+    pub source_format: u16,
+    pub frames: u32,
+    pub _reserved: u32,
+    /// Index (per channel) of the first frame since the stream started: gaps are visible.
+    pub first_frame: u64,
+    pub samples: [f32; AUDIO_MAX_CHANNELS * AUDIO_MAX_FRAMES],
+}
+
+impl AudioChunk {
+    pub fn channel(&self, c: usize) -> &[f32] {
+        let start = c * AUDIO_MAX_FRAMES;
+        &self.samples[start..start + (self.frames as usize).min(AUDIO_MAX_FRAMES)]
+    }
+
+    pub fn channel_mut(&mut self, c: usize) -> &mut [f32] {
+        let start = c * AUDIO_MAX_FRAMES;
+        let n = (self.frames as usize).min(AUDIO_MAX_FRAMES);
+        &mut self.samples[start..start + n]
+    }
+}
+
+/// Bins of one spectrum frame: a 1024-sample real FFT.
+pub const SPECTRUM_BINS: usize = 513;
+/// Channels one spectrum frame can carry.
+pub const SPECTRUM_MAX_CHANNELS: usize = AUDIO_MAX_CHANNELS;
+
+/// One STFT frame of every channel, already in the model's feature scale
+/// (see `models/whistle/FEATURES.md`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("refsense::Spectrum.v1")]
+pub struct Spectrum {
+    /// STFT frame number in the stream: frame k starts at sample k * hop (at `sample_rate_hz`).
+    pub frame_index: u64,
+    /// Rate of the samples the STFT ran on (after resampling).
+    pub sample_rate_hz: u32,
+    pub window: u32,
+    pub hop: u32,
+    pub channels: u16,
+    pub _reserved: u16,
+    /// Normalised features in [0, 1], per channel.
+    pub features: [[f32; SPECTRUM_BINS]; SPECTRUM_MAX_CHANNELS],
+    /// Maximum dBFS over the bins (the normalisation reference): dB = features*80 - 80 + max.
+    pub frame_max_db: [f32; SPECTRUM_MAX_CHANNELS],
+    /// RMS level of the frame's samples in dBFS: a dead channel reads near -inf.
+    pub level_dbfs: [f32; SPECTRUM_MAX_CHANNELS],
+    /// Fraction of the frame's samples at full scale: a clipped channel reads high.
+    pub clip_fraction: [f32; SPECTRUM_MAX_CHANNELS],
+}
+
+impl Spectrum {
+    /// Start time of this frame relative to the stream start.
+    pub fn start_s(&self) -> f64 {
+        self.frame_index as f64 * f64::from(self.hop) / f64::from(self.sample_rate_hz.max(1))
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Camera
+// ---------------------------------------------------------------------------------------------
+
+pub const FRAME_MAX_WIDTH: usize = 640;
+pub const FRAME_MAX_HEIGHT: usize = 480;
+/// Bytes for the largest frame: RGB24 640x480 (YUYV needs 2/3 of it).
+pub const FRAME_MAX_BYTES: usize = FRAME_MAX_WIDTH * FRAME_MAX_HEIGHT * 3;
+
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PixelFormat {
+    /// YUV 4:2:2 packed as Y0 U Y1 V, the NAO camera's native format.
+    Yuyv = 1,
+    Rgb24 = 2,
+}
+
+impl PixelFormat {
+    pub fn from_code(code: u32) -> Option<PixelFormat> {
+        [Self::Yuyv, Self::Rgb24]
+            .into_iter()
+            .find(|f| *f as u32 == code)
+    }
+
+    pub fn bytes_per_pixel(self) -> usize {
+        match self {
+            PixelFormat::Yuyv => 2,
+            PixelFormat::Rgb24 => 3,
+        }
+    }
+}
+
+/// One camera frame, written in place into shared memory by capture.
+#[repr(C)]
+#[derive(Debug, ZeroCopySend)]
+#[type_name("refsense::CameraFrame.v1")]
+pub struct CameraFrame {
+    pub width: u32,
+    pub height: u32,
+    /// [`PixelFormat`] code.
+    pub format: u32,
+    /// Bytes per row.
+    pub stride: u32,
+    pub bytes_used: u32,
+    pub _reserved: u32,
+    pub data: [u8; FRAME_MAX_BYTES],
+}
+
+impl CameraFrame {
+    pub fn pixels(&self) -> &[u8] {
+        &self.data[..(self.bytes_used as usize).min(FRAME_MAX_BYTES)]
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Detections
+// ---------------------------------------------------------------------------------------------
+
+/// A debounced whistle. Times are CLOCK_MONOTONIC of the robot that heard it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("refsense::WhistleEvent.v1")]
+pub struct WhistleEvent {
+    pub start_ns: u64,
+    pub end_ns: u64,
+    /// Fused probability in [0, 1].
+    pub confidence: f32,
+    /// Bit c set: channel c voted for the whistle.
+    pub channel_mask: u8,
+    /// Channels that were healthy (not dead, clipped or silent) and took part in the vote.
+    pub channels_used: u8,
+    pub _reserved: u16,
+    pub peak_frequency_hz: f32,
+    pub _reserved2: u32,
+}
+
+impl WhistleEvent {
+    pub fn channels_voted(&self) -> u32 {
+        self.channel_mask.count_ones()
+    }
+}
+
+/// COCO-17 keypoint order as MoveNet gives it.
+pub const KEYPOINTS: usize = 17;
+
+#[repr(u8)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Gesture {
+    None = 0,
+    Ready = 1,
+    KickInLeft = 2,
+    KickInRight = 3,
+}
+
+impl Gesture {
+    pub const ALL: [Gesture; 4] = [
+        Gesture::None,
+        Gesture::Ready,
+        Gesture::KickInLeft,
+        Gesture::KickInRight,
+    ];
+
+    pub fn from_code(code: u8) -> Option<Gesture> {
+        Gesture::ALL.into_iter().find(|g| *g as u8 == code)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Gesture::None => "none",
+            Gesture::Ready => "ready",
+            Gesture::KickInLeft => "kick_in_left",
+            Gesture::KickInRight => "kick_in_right",
+        }
+    }
+}
+
+/// MoveNet keypoints of one frame, in frame pixels, with the per-frame classification.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("refsense::KeypointSet.v1")]
+pub struct KeypointSet {
+    /// Header seq of the camera frame these keypoints came from.
+    pub frame_seq: u64,
+    /// (x_px, y_px, score) per COCO-17 joint.
+    pub keypoints: [[f32; 3]; KEYPOINTS],
+    /// Referee region in frame pixels: x, y, width, height.
+    pub roi: [f32; 4],
+    /// Per-frame class probabilities in [`Gesture`] code order.
+    pub probabilities: [f32; 4],
+    /// [`Gesture`] code of the single-frame answer.
+    pub frame_gesture: u8,
+    pub _reserved: [u8; 3],
+}
+
+/// A gesture seen in enough consecutive frames.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("refsense::GestureEvent.v1")]
+pub struct GestureEvent {
+    pub first_frame_ns: u64,
+    pub last_frame_ns: u64,
+    pub frames: u32,
+    pub probability: f32,
+    /// [`Gesture`] code.
+    pub gesture: u8,
+    pub _reserved: [u8; 7],
+}
+
+// ---------------------------------------------------------------------------------------------
+// Team decision
+// ---------------------------------------------------------------------------------------------
+
+/// GameController states (control packet v18 codes).
+#[repr(u8)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum GameState {
+    Initial = 0,
+    Ready = 1,
+    Set = 2,
+    Playing = 3,
+    Finished = 4,
+    Standby = 5,
+}
+
+impl GameState {
+    pub fn from_code(code: u8) -> Option<GameState> {
+        [
+            Self::Initial,
+            Self::Ready,
+            Self::Set,
+            Self::Playing,
+            Self::Finished,
+            Self::Standby,
+        ]
+        .into_iter()
+        .find(|s| *s as u8 == code)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            GameState::Initial => "INITIAL",
+            GameState::Ready => "READY",
+            GameState::Set => "SET",
+            GameState::Playing => "PLAYING",
+            GameState::Finished => "FINISHED",
+            GameState::Standby => "STANDBY",
+        }
+    }
+}
+
+/// Why the team acts on a state.
+#[repr(u8)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum DecisionSource {
+    GameController = 0,
+    OwnSignal = 1,
+    Teammates = 2,
+    /// A referee-triggered state was withdrawn (e.g. a motion-in-set penalty after a whistle).
+    RolledBack = 3,
+}
+
+impl DecisionSource {
+    pub fn from_code(code: u8) -> Option<DecisionSource> {
+        [
+            Self::GameController,
+            Self::OwnSignal,
+            Self::Teammates,
+            Self::RolledBack,
+        ]
+        .into_iter()
+        .find(|s| *s as u8 == code)
+    }
+}
+
+/// The state the robot's behaviour should act on.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("refsense::GameStateDecision.v1")]
+pub struct GameStateDecision {
+    /// CLOCK_MONOTONIC time since which this state holds.
+    pub since_ns: u64,
+    /// When the GameController is expected to confirm it (0 = never / unknown).
+    pub expected_gc_confirmation_ns: u64,
+    pub confidence: f32,
+    /// [`GameState`] code the team should act on.
+    pub state: u8,
+    /// [`GameState`] code the GameController last said.
+    pub gc_state: u8,
+    /// Set play code (control packet v18), 0 = none.
+    pub set_play: u8,
+    /// Team number that kicks, 255 = unknown/hidden.
+    pub kicking_team: u8,
+    /// [`DecisionSource`] code.
+    pub source: u8,
+    /// Robots (bit = player number - 1) whose signals support the decision.
+    pub _reserved: [u8; 3],
+    pub supporters_mask: u32,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::{align_of, size_of};
+
+    #[test]
+    fn payload_sizes_are_fixed() {
+        assert_eq!(
+            size_of::<AudioChunk>(),
+            24 + 4 * AUDIO_MAX_CHANNELS * AUDIO_MAX_FRAMES
+        );
+        assert_eq!(
+            size_of::<Spectrum>(),
+            24 + 4 * SPECTRUM_BINS * SPECTRUM_MAX_CHANNELS + 3 * 4 * SPECTRUM_MAX_CHANNELS
+        );
+        assert_eq!(size_of::<CameraFrame>(), 24 + FRAME_MAX_BYTES);
+        assert!(FRAME_MAX_BYTES >= 640 * 480 * 2, "a YUYV frame must fit");
+        assert_eq!(size_of::<WhistleEvent>(), 32);
+        assert_eq!(size_of::<KeypointSet>(), 8 + 17 * 12 + 16 + 16 + 4);
+        assert_eq!(size_of::<GestureEvent>(), 32);
+        assert_eq!(size_of::<GameStateDecision>(), 32);
+        assert_eq!(align_of::<AudioChunk>(), 8);
+    }
+
+    #[test]
+    fn codes_round_trip_and_unknown_codes_are_none() {
+        for g in Gesture::ALL {
+            assert_eq!(Gesture::from_code(g as u8), Some(g));
+        }
+        assert_eq!(Gesture::from_code(200), None);
+        assert_eq!(GameState::from_code(5), Some(GameState::Standby));
+        assert_eq!(GameState::from_code(6), None);
+        assert_eq!(PixelFormat::from_code(1), Some(PixelFormat::Yuyv));
+        assert_eq!(SampleFormat::from_code(0), None);
+        assert_eq!(
+            DecisionSource::from_code(3),
+            Some(DecisionSource::RolledBack)
+        );
+    }
+
+    #[test]
+    fn audio_channels_are_planar_with_a_fixed_stride() {
+        // SAFETY: AudioChunk is plain old data; all-zero is a valid value.
+        let mut chunk: Box<AudioChunk> = Box::new(unsafe { core::mem::zeroed() });
+        chunk.frames = 4;
+        chunk.channels = 2;
+        chunk.channel_mut(1).copy_from_slice(&[1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(chunk.samples[AUDIO_MAX_FRAMES + 2], 3.0);
+        assert_eq!(chunk.channel(0), &[0.0; 4]);
+    }
+}
