@@ -7,6 +7,7 @@
 mod resample;
 mod stft;
 mod stream;
+pub mod synth;
 pub mod wav;
 
 pub use resample::Resampler;

@@ -79,6 +79,9 @@ pub struct Spectrum {
     pub hop: u32,
     pub channels: u16,
     pub _reserved: u16,
+    /// CLOCK_MONOTONIC time of the frame's first sample (extrapolated from the audio chunks'
+    /// capture times), so detections carry real start and end times.
+    pub start_ns: u64,
     /// Normalised features in [0, 1], per channel.
     pub features: [[f32; SPECTRUM_BINS]; SPECTRUM_MAX_CHANNELS],
     /// Maximum dBFS over the bins (the normalisation reference): dB = features*80 - 80 + max.
@@ -348,7 +351,7 @@ mod tests {
         );
         assert_eq!(
             size_of::<Spectrum>(),
-            24 + 4 * SPECTRUM_BINS * SPECTRUM_MAX_CHANNELS + 3 * 4 * SPECTRUM_MAX_CHANNELS
+            32 + 4 * SPECTRUM_BINS * SPECTRUM_MAX_CHANNELS + 3 * 4 * SPECTRUM_MAX_CHANNELS
         );
         assert_eq!(size_of::<CameraFrame>(), 24 + FRAME_MAX_BYTES);
         assert!(FRAME_MAX_BYTES >= 640 * 480 * 2, "a YUYV frame must fit");

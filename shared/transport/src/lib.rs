@@ -5,10 +5,10 @@
 //! Isolation: the environment variable `REFSENSE_IOX_PREFIX` (default `iox2_`) prefixes every
 //! shared-memory resource, so tests and several pipelines can run side by side.
 
+use core::cell::Cell;
 use core::ops::ControlFlow;
 use core::time::Duration;
 
-use iceoryx2::config::Config;
 use iceoryx2::node::NodeState;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -16,6 +16,8 @@ use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::waitset::WaitSetRunResult;
 use refsense_msgs::{Header, Stage, Topic, monotonic_ns};
+
+pub use iceoryx2::config::Config;
 
 /// Environment variable naming the iceoryx2 resource prefix.
 pub const PREFIX_ENV: &str = "REFSENSE_IOX_PREFIX";
@@ -241,9 +243,9 @@ impl Transport {
         Ok(Subscriber {
             subscriber,
             listener,
-            last: None,
-            received: 0,
-            lost: 0,
+            last: Cell::new(None),
+            received: Cell::new(0),
+            lost: Cell::new(0),
         })
     }
 }
@@ -310,27 +312,29 @@ pub struct Subscriber<T: Topic> {
     subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, Header>,
     listener: Listener<ipc::Service>,
     /// Publisher and seq of the last sample received.
-    last: Option<(iceoryx2::identifiers::UniquePublisherId, u64)>,
-    received: u64,
-    lost: u64,
+    // Cells: `receive` takes `&self`, so a subscriber can be attached to a `Waiter` and read
+    // inside the waiter's step at the same time.
+    last: Cell<Option<(iceoryx2::identifiers::UniquePublisherId, u64)>>,
+    received: Cell<u64>,
+    lost: Cell<u64>,
 }
 
 impl<T: Topic> Subscriber<T> {
     /// The next sample, or `None` when none is waiting. A broken connection is logged and read
     /// as "nothing waiting": the publisher's restart reconnects it.
-    pub fn receive(&mut self) -> Option<Received<T>> {
+    pub fn receive(&self) -> Option<Received<T>> {
         match self.subscriber.receive() {
             Ok(Some(sample)) => {
                 let origin = sample.origin();
                 let seq = sample.user_header().seq;
-                if let Some((last_origin, last_seq)) = self.last
+                if let Some((last_origin, last_seq)) = self.last.get()
                     && last_origin == origin
                     && seq > last_seq + 1
                 {
-                    self.lost += seq - last_seq - 1;
+                    self.lost.set(self.lost.get() + seq - last_seq - 1);
                 }
-                self.last = Some((origin, seq));
-                self.received += 1;
+                self.last.set(Some((origin, seq)));
+                self.received.set(self.received.get() + 1);
                 Some(sample)
             }
             Ok(None) => None,
@@ -343,11 +347,11 @@ impl<T: Topic> Subscriber<T> {
 
     /// Samples lost between two received ones of the same publisher.
     pub fn lost(&self) -> u64 {
-        self.lost
+        self.lost.get()
     }
 
     pub fn received(&self) -> u64 {
-        self.received
+        self.received.get()
     }
 
     pub fn listener(&self) -> &Listener<ipc::Service> {
@@ -444,4 +448,23 @@ impl Waiter {
             }
         }
     }
+}
+
+/// Sets up `tracing` for a service: stderr, level from `RUST_LOG` (default `info`), every line
+/// tagged with the service name. iceoryx2's own logs arrive through the same subscriber.
+pub fn init_logging(service: &'static str) {
+    use tracing_subscriber::EnvFilter;
+    use std::io::IsTerminal as _;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    // iceoryx2 warns on every start that no config file exists (we configure it in code).
+    if std::env::var_os("RUST_LOG").is_none() {
+        set_log_level(LogLevel::Error);
+    }
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_target(false)
+        .try_init();
+    tracing::debug!(service, "logging initialised");
 }

@@ -1,0 +1,71 @@
+//! Audio capture sources: ALSA devices (the NAO's microphones) and WAV replay. Each source
+//! yields planar f32 blocks with the CLOCK_MONOTONIC time of their first sample; the service
+//! loop in `main.rs` writes them in place into shared memory.
+
+pub mod alsa_source;
+pub mod wav_source;
+
+use refsense_msgs::{AUDIO_MAX_CHANNELS, AUDIO_MAX_FRAMES, AudioChunk, SampleFormat};
+
+/// One block of captured audio.
+#[derive(Debug, Clone)]
+pub struct Block {
+    pub sample_rate_hz: u32,
+    pub format: SampleFormat,
+    /// Per-channel index of the first frame since the stream (re)started.
+    pub first_frame: u64,
+    /// CLOCK_MONOTONIC time of the first frame.
+    pub capture_ns: u64,
+    /// Changes when the stream restarts (device re-opened, file looped).
+    pub stream_id: u32,
+    pub channels: Vec<Vec<f32>>,
+}
+
+impl Block {
+    pub fn frames(&self) -> usize {
+        self.channels.first().map_or(0, Vec::len)
+    }
+
+    /// Writes this block into a (stale) shared-memory chunk, setting every field.
+    pub fn write_into(&self, chunk: &mut AudioChunk) {
+        let frames = self.frames().min(AUDIO_MAX_FRAMES);
+        let channels = self.channels.len().min(AUDIO_MAX_CHANNELS);
+        chunk.sample_rate_hz = self.sample_rate_hz;
+        chunk.channels = channels as u16;
+        chunk.source_format = self.format as u16;
+        chunk.frames = frames as u32;
+        chunk._reserved = 0;
+        chunk.first_frame = self.first_frame;
+        for (c, x) in self.channels.iter().take(channels).enumerate() {
+            chunk.channel_mut(c).copy_from_slice(&x[..frames]);
+        }
+    }
+}
+
+/// What a source says when asked for the next block.
+#[derive(Debug)]
+pub enum Next {
+    Block(Block),
+    /// Nothing now (device recovering); ask again.
+    Retry,
+    /// The stream ended (end of file without looping).
+    End,
+}
+
+/// A source of audio blocks. Blocks hold at most [`AUDIO_MAX_FRAMES`] frames.
+pub trait AudioSource {
+    fn next(&mut self) -> anyhow::Result<Next>;
+    /// Errors the source recovered from (overruns, device re-opens).
+    fn recovered_errors(&self) -> u64 {
+        0
+    }
+}
+
+/// How fast replay runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Pace {
+    /// As the microphone would deliver it.
+    Realtime,
+    /// As fast as consumers take it (blocks are still never dropped by the source).
+    Fast,
+}

@@ -1,0 +1,72 @@
+//! `supervisor`: runs the refsense pipeline (`run`), reports on it (`status`), removes stale
+//! shared memory (`clean`) and runs the self-contained demo (`demo`).
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+use supervisor::config::PipelineConfig;
+use supervisor::supervise::{Supervisor, read_status, stop_flag};
+
+#[derive(Debug, Parser)]
+#[command(version, about = "Starts and watches the refsense processes")]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Start every service of the pipeline and keep them running until SIGTERM/SIGINT.
+    Run {
+        #[arg(long, default_value = "deploy/pipeline.toml")]
+        config: PathBuf,
+    },
+    /// Print one JSON object per service: name, pid, state, restarts, uptime_s.
+    Status {
+        #[arg(long, default_value = "deploy/pipeline.toml")]
+        config: PathBuf,
+    },
+    /// Remove iceoryx2 resources left by processes that died.
+    Clean,
+    /// Run the pipeline on embedded input, print each stage's output and latency, and exit.
+    Demo {
+        /// Directory of the service binaries (default: beside this binary).
+        #[arg(long)]
+        bin_dir: Option<PathBuf>,
+    },
+}
+
+fn main() -> std::process::ExitCode {
+    refsense_transport::init_logging("supervisor");
+    match run(Args::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("supervisor: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    match args.command {
+        Command::Run { config } => {
+            let config = PipelineConfig::load(&config)?;
+            let stop = stop_flag()?;
+            Supervisor::new(config)?.run(&stop)
+        }
+        Command::Status { config } => {
+            let config = PipelineConfig::load(&config)?;
+            for s in read_status(&config.supervisor.state_file)? {
+                println!("{}", serde_json::to_string(&s)?);
+            }
+            Ok(())
+        }
+        Command::Clean => {
+            let n = refsense_transport::cleanup_dead_nodes(&refsense_transport::config()?);
+            println!("removed the resources of {n} dead iceoryx2 nodes");
+            Ok(())
+        }
+        Command::Demo { bin_dir } => supervisor::demo::run_demo(bin_dir),
+    }
+}
