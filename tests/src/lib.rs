@@ -1,0 +1,120 @@
+//! Helpers for tests that start the real service binaries: where the binaries are, an isolated
+//! iceoryx2 prefix per test, children that are always killed, and waiting with a hard timeout.
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Directory holding the workspace's binaries (`target/<profile>/`), found from this test
+/// executable (`target/<profile>/deps/<test>`).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .expect("test binaries live in target/<profile>/deps")
+        .to_path_buf();
+    for name in ["capture", "audio-feature", "supervisor"] {
+        assert!(
+            dir.join(name).is_file(),
+            "{} missing: build the binaries first (`cargo build --workspace --bins`)",
+            dir.join(name).display()
+        );
+    }
+    dir
+}
+
+pub fn bin(name: &str) -> PathBuf {
+    bin_dir().join(name)
+}
+
+/// A unique iceoryx2 prefix, so tests running in parallel never share services.
+pub fn unique_prefix(test: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    let tag: String = test.chars().filter(char::is_ascii_alphanumeric).take(8).collect();
+    format!("rst{tag}{}x{nanos}_", std::process::id())
+}
+
+/// Sets this process's prefix (call first in each test binary's test; the test harness runs
+/// each integration-test file as its own process under nextest).
+pub fn isolate(test: &str) -> String {
+    let prefix = unique_prefix(test);
+    // SAFETY: called at the start of a test before it starts threads that read the environment.
+    unsafe { std::env::set_var(refsense_transport::PREFIX_ENV, &prefix) };
+    prefix
+}
+
+/// A child process that is killed when dropped (also when the test panics).
+#[derive(Debug)]
+pub struct Proc {
+    pub name: String,
+    pub child: Child,
+}
+
+impl Proc {
+    pub fn start(name: &str, args: &[&str]) -> Proc {
+        let child = Command::new(bin(name))
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        Proc {
+            name: name.into(),
+            child,
+        }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    pub fn is_running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+
+    /// Waits for exit, at most `timeout`; kills it and panics past that.
+    pub fn wait(&mut self, timeout: Duration) -> std::process::ExitStatus {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(s) = self.child.try_wait().expect("try_wait") {
+                return s;
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                panic!("{} did not exit within {timeout:?}", self.name);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    pub fn terminate(&mut self) {
+        // SAFETY: kill(2) on our own, unreaped child.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if self.is_running() {
+            let _ = self.child.kill();
+        }
+        let _ = self.child.wait();
+    }
+}
+
+/// Polls `f` until it returns `Some`, at most `timeout`.
+pub fn wait_for<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(v) = f() {
+            return Some(v);
+        }
+        if Instant::now() > deadline {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
