@@ -165,8 +165,8 @@ mod tests {
 
     #[test]
     fn unknown_keys_are_rejected_with_the_key_named() {
-        let e = PipelineConfig::parse("[[service]]\nname = \"x\"\nrestrat = \"never\"\n")
-            .unwrap_err();
+        let e =
+            PipelineConfig::parse("[[service]]\nname = \"x\"\nrestrat = \"never\"\n").unwrap_err();
         assert!(format!("{e:#}").contains("restrat"), "{e:#}");
         let e = PipelineConfig::parse("[supervisor]\nbackof_max_ms = 3\n").unwrap_err();
         assert!(format!("{e:#}").contains("backof_max_ms"), "{e:#}");

@@ -74,7 +74,10 @@ impl LatencyStats {
         for (k, v) in &self.per_hop_wait {
             row(&format!("wait {k}"), v);
         }
-        row("end to end (capture of chunk -> consumer)", &self.end_to_end);
+        row(
+            "end to end (capture of chunk -> consumer)",
+            &self.end_to_end,
+        );
         out
     }
 }
@@ -94,8 +97,13 @@ pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
     // SAFETY: set before any thread is started; children inherit it.
     unsafe { std::env::set_var(refsense_transport::PREFIX_ENV, &prefix) };
     let (wav, whistles) = write_demo_wav(&dir)?;
-    println!("refsense demo: embedded 6 s scene, 4 microphones at 48 kHz: crowd noise, gear whine at 0.3-1.2 s, a 1 kHz beep at 3.0 s,");
-    println!("               referee whistles at {whistles:?} s  (input {})", wav.display());
+    println!(
+        "refsense demo: embedded 6 s scene, 4 microphones at 48 kHz: crowd noise, gear whine at 0.3-1.2 s, a 1 kHz beep at 3.0 s,"
+    );
+    println!(
+        "               referee whistles at {whistles:?} s  (input {})",
+        wav.display()
+    );
 
     let service = |name: &str, args: Vec<String>, restart| ServiceConfig {
         name: name.into(),
@@ -241,10 +249,16 @@ pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
         .map_err(|_| anyhow::anyhow!("supervisor thread panicked"))??;
 
     println!("\nspectra received: {frames} (lost: {})", spectra.lost());
-    println!("\nper-stage latency, spectra (audio-feature output):\n{}", spectrum_stats.table());
+    println!(
+        "\nper-stage latency, spectra (audio-feature output):\n{}",
+        spectrum_stats.table()
+    );
     if whistle {
         println!("whistle events received: {}", whistles_sub.received());
-        println!("per-stage latency, whistle events:\n{}", whistle_stats.table());
+        println!(
+            "per-stage latency, whistle events:\n{}",
+            whistle_stats.table()
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())

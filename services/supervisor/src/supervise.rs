@@ -71,8 +71,14 @@ pub fn unix_now() -> f64 {
 
 #[derive(Debug)]
 enum Phase {
-    Running { child: Child, since: Instant, started_unix_s: f64 },
-    Waiting { until: Instant },
+    Running {
+        child: Child,
+        since: Instant,
+        started_unix_s: f64,
+    },
+    Waiting {
+        until: Instant,
+    },
     Exited,
 }
 
@@ -200,7 +206,8 @@ impl Supervisor {
                         }
                         m.consecutive_failures += 1;
                         let window = Duration::from_secs(sup.crash_loop_window_s);
-                        m.recent_restarts.retain(|t| now.duration_since(*t) < window);
+                        m.recent_restarts
+                            .retain(|t| now.duration_since(*t) < window);
                         let delay = if m.recent_restarts.len() as u32 >= sup.crash_loop_restarts {
                             tracing::error!(service = %m.config.name, restarts = m.recent_restarts.len(), "crash loop: restarting slowly");
                             Duration::from_millis(sup.backoff_max_ms)
@@ -213,7 +220,9 @@ impl Supervisor {
                         m.phase = Phase::Waiting { until: now + delay };
                     }
                     Ok(None) => {}
-                    Err(e) => tracing::error!(service = %m.config.name, error = %e, "cannot poll child"),
+                    Err(e) => {
+                        tracing::error!(service = %m.config.name, error = %e, "cannot poll child")
+                    }
                 },
                 Phase::Waiting { .. } | Phase::Exited => {}
             }
@@ -277,7 +286,10 @@ impl Supervisor {
         if let Some(c) = &self.iox_config {
             let n = refsense_transport::cleanup_dead_nodes(c);
             if n > 0 {
-                tracing::info!(nodes = n, "removed stale iceoryx2 resources of dead processes");
+                tracing::info!(
+                    nodes = n,
+                    "removed stale iceoryx2 resources of dead processes"
+                );
             }
         }
     }
@@ -290,7 +302,8 @@ impl Supervisor {
                 unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
             }
         }
-        let deadline = Instant::now() + Duration::from_millis(self.config.supervisor.stop_timeout_ms);
+        let deadline =
+            Instant::now() + Duration::from_millis(self.config.supervisor.stop_timeout_ms);
         loop {
             let mut alive = 0;
             for m in &mut self.services {
@@ -332,7 +345,8 @@ impl Supervisor {
                         ..
                     } => (Some(child.id()), "running", Some(*started_unix_s)),
                     Phase::Waiting { .. } => {
-                        let window = Duration::from_secs(self.config.supervisor.crash_loop_window_s);
+                        let window =
+                            Duration::from_secs(self.config.supervisor.crash_loop_window_s);
                         let recent = m
                             .recent_restarts
                             .iter()
@@ -409,4 +423,73 @@ pub fn read_status(state_file: &Path) -> anyhow::Result<Vec<ServiceStatus>> {
             s
         })
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pipeline(dir: &Path, services: &str) -> PipelineConfig {
+        let text = format!(
+            "[supervisor]\nstate_file = \"{}\"\nbackoff_initial_ms = 20\nbackoff_max_ms = 400\n\
+             crash_loop_restarts = 3\ncrash_loop_window_s = 30\n{services}",
+            dir.join("state.json").display()
+        );
+        PipelineConfig::parse(&text).unwrap()
+    }
+
+    fn run_for(sup: &mut Supervisor, d: Duration) {
+        let end = Instant::now() + d;
+        while Instant::now() < end {
+            sup.step();
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    #[test]
+    fn a_crash_looping_service_is_backed_off_and_reported() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut sup = Supervisor::new(pipeline(
+            dir.path(),
+            "[[service]]\nname = \"fails\"\nbinary = \"/bin/false\"\n",
+        ))
+        .unwrap();
+        run_for(&mut sup, Duration::from_millis(1500));
+        let s = &sup.status()[0];
+        // 20, 40, 80, 160 ms backoff, then the crash-loop guard holds it at 400 ms: a tight
+        // loop would have restarted it ~100 times in 1.5 s.
+        assert!((3..=8).contains(&s.restarts), "restarts = {}", s.restarts);
+        assert_eq!(s.last_exit.as_deref(), Some("exit 1"));
+        assert!(
+            s.state == "crash-loop" || s.state == "running",
+            "state = {}",
+            s.state
+        );
+        sup.stop_all();
+    }
+
+    #[test]
+    fn on_failure_services_that_finish_cleanly_stay_exited() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut sup = Supervisor::new(pipeline(
+            dir.path(),
+            "[[service]]\nname = \"done\"\nbinary = \"/bin/true\"\nrestart = \"on-failure\"\n",
+        ))
+        .unwrap();
+        run_for(&mut sup, Duration::from_millis(300));
+        assert!(sup.finished());
+        let s = &sup.status()[0];
+        assert_eq!((s.state.as_str(), s.restarts), ("exited", 0));
+    }
+
+    #[test]
+    fn a_missing_binary_is_reported_at_start_with_its_path() {
+        let dir = tempfile::tempdir().unwrap();
+        let e = Supervisor::new(pipeline(
+            dir.path(),
+            "[[service]]\nname = \"ghost\"\nbinary = \"/nonexistent/ghost\"\n",
+        ))
+        .unwrap_err();
+        assert!(e.to_string().contains("/nonexistent/ghost"), "{e}");
+    }
 }

@@ -44,6 +44,25 @@ const FULL_SCALE_POWER: f32 = 256.0 * 256.0;
 /// -200 dB floor on power (the documented 1e-10 magnitude floor).
 const POWER_FLOOR: f32 = 1e-20;
 
+/// 10·log10(p) for p > 0 (finite, normal), to within 1e-4 dB of libm (f32 rounding), branch-free so the bin
+/// loop vectorises: p = m·2^e with m in [√½, √2), log2(m) = 2/ln2 · atanh(t) with
+/// t = (m−1)/(m+1) in ±0.172, whose odd series converges to < 1e-9 after the t⁹ term.
+#[inline]
+pub fn db_of_power(p: f32) -> f32 {
+    const SQRT_HALF_BITS: u32 = 0x3F35_04F3;
+    let bits = p.to_bits();
+    // Shift the exponent so the mantissa lands in [√½, √2).
+    let adjusted = bits.wrapping_sub(SQRT_HALF_BITS);
+    let e = (adjusted as i32 >> 23) as f32;
+    let m = f32::from_bits(bits.wrapping_sub(adjusted & 0xFF80_0000));
+    let t = (m - 1.0) / (m + 1.0);
+    let t2 = t * t;
+    let series = t * (1.0 + t2 * (1.0 / 3.0 + t2 * (1.0 / 5.0 + t2 * (1.0 / 7.0 + t2 / 9.0))));
+    let log2 = e + series * (2.0 / core::f32::consts::LN_2);
+    // 10·log10(2) = 3.0103: dB per octave of power.
+    log2 * (10.0 * core::f32::consts::LOG10_2)
+}
+
 impl Stft {
     pub fn new() -> Stft {
         let fft = RealFftPlanner::<f32>::new().plan_fft_forward(WINDOW);
@@ -79,11 +98,12 @@ impl Stft {
         self.fft
             .process_with_scratch(&mut self.input, &mut self.spectrum, &mut self.scratch)
             .expect("buffers come from the plan, so their lengths match it");
-        // dB = 20 log10(|X| * 2/512) = 10 log10(|X|^2 / 256^2); norm() (hypot) would be 7x slower.
+        // dB = 20 log10(|X| * 2/512) = 10 log10(|X|^2 / 256^2); norm() (hypot) would be 7x
+        // slower, and libm's log10 per bin was 2/3 of the frame's cost (see `db_of_power`).
         let mut max_db = f32::NEG_INFINITY;
         for (dst, c) in out.iter_mut().zip(&self.spectrum) {
             let power = (c.re * c.re + c.im * c.im) / FULL_SCALE_POWER;
-            let db = 10.0 * power.max(POWER_FLOOR).log10();
+            let db = db_of_power(power.max(POWER_FLOOR));
             *dst = db;
             max_db = max_db.max(db);
         }
@@ -143,6 +163,19 @@ mod tests {
             .map(|(p, q)| (p - q).abs())
             .fold(0.0, f32::max);
         assert!(max_err < 1e-4, "max_err = {max_err}");
+    }
+
+    #[test]
+    fn fast_db_matches_libm_over_the_whole_range() {
+        let mut p = 1e-20f32;
+        let mut worst = 0.0f32;
+        while p < 1e6 {
+            let err = (db_of_power(p) - 10.0 * p.log10()).abs();
+            worst = worst.max(err);
+            p *= 1.0137;
+        }
+        println!("worst error {worst} dB");
+        assert!(worst < 1e-4, "worst error {worst} dB");
     }
 
     #[test]

@@ -107,6 +107,7 @@ pub const FRAME_MAX_WIDTH: usize = 640;
 pub const FRAME_MAX_HEIGHT: usize = 480;
 /// Bytes for the largest frame: RGB24 640x480 (YUYV needs 2/3 of it).
 pub const FRAME_MAX_BYTES: usize = FRAME_MAX_WIDTH * FRAME_MAX_HEIGHT * 3;
+const _: () = assert!(FRAME_MAX_BYTES >= 640 * 480 * 2, "a YUYV frame must fit");
 
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -354,7 +355,6 @@ mod tests {
             32 + 4 * SPECTRUM_BINS * SPECTRUM_MAX_CHANNELS + 3 * 4 * SPECTRUM_MAX_CHANNELS
         );
         assert_eq!(size_of::<CameraFrame>(), 24 + FRAME_MAX_BYTES);
-        assert!(FRAME_MAX_BYTES >= 640 * 480 * 2, "a YUYV frame must fit");
         assert_eq!(size_of::<WhistleEvent>(), 32);
         assert_eq!(size_of::<KeypointSet>(), 8 + 17 * 12 + 16 + 16 + 4);
         assert_eq!(size_of::<GestureEvent>(), 32);
