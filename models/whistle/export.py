@@ -1,0 +1,119 @@
+"""Export trained CKCNNs to ONNX with constant Conv1d weights.
+
+    python export.py --models small reference
+
+For each model: evaluates the kernel MLPs once (model.PlainCNN, BatchNorm
+folded), exports `whistle-ckcnn-<name>.onnx` (opset 17, input `spectrum`
+f32 [N,513], output `probability` f32 [N,1], N dynamic), checks with
+onnxruntime that the graph matches torch (max abs err < 1e-5; see export.json) and
+contains no Sin op, and writes `whistle-ckcnn-<name>.reference.json` with 16
+real validation frames (8 inside labelled whistles, 8 from gear_only / none
+clips and pre-whistle audio) and the ONNX outputs for them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import torch
+
+import data as D
+import features as FE
+import model as M
+from evaluate import load_model
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def reference_frames(rows, n_pos=8, n_neg=8, seed=11):
+    """Deterministic mix of whistle and non-whistle frames from real VAL clips."""
+    rng = np.random.default_rng(seed)
+    val = sorted(f for f, r in rows.items() if r["split"] == "val")
+    wh = [f for f in val if rows[f]["label"] == "whistle"]
+    neg = [f for f in val if rows[f]["label"] in ("gear_only", "none")]
+    pos_files = [wh[i] for i in rng.choice(len(wh), n_pos, replace=False)]
+    neg_files = [neg[i] for i in rng.choice(len(neg), n_neg // 2, replace=False)]
+    pre_files = [wh[i] for i in rng.choice(len(wh), n_neg - n_neg // 2, replace=False)]
+    frames, meta = [], []
+    for kind, files in (("whistle", pos_files), ("negative_clip", neg_files), ("pre_whistle", pre_files)):
+        for f in files:
+            r = rows[f]
+            X = FE.normalise_db(FE.db_spectrum(D.load_real_audio(f))).astype(np.float32)
+            y, w, m = D.frame_targets(r["iv"], r["ign"], len(X))
+            if kind == "whistle":
+                cand = np.flatnonzero((y > 0) & (w > 0))
+            elif kind == "negative_clip":
+                cand = np.arange(len(X))
+            else:
+                start = min(a for a, _ in r["iv"] + r["ign"])
+                cand = np.flatnonzero((w > 0) & (y == 0) & (np.arange(len(X)) * FE.HOP / FE.SAMPLE_RATE + 0.0214 < start))
+            k = int(cand[rng.integers(0, len(cand))])
+            frames.append(X[k])
+            meta.append({"file": f, "frame": k, "kind": kind})
+    return np.stack(frames), meta
+
+
+def export(name, rows, out_dir):
+    model, ck = load_model(name)
+    plain = M.PlainCNN(model).eval()
+    path = os.path.join(out_dir, f"whistle-ckcnn-{name}.onnx")
+    dummy = torch.rand(4, FE.BINS)
+    torch.onnx.export(plain, (dummy,), path, dynamo=False, opset_version=17,
+                      input_names=["spectrum"], output_names=["probability"],
+                      dynamic_axes={"spectrum": {0: "N"}, "probability": {0: "N"}})
+    g = onnx.load(path)
+    onnx.checker.check_model(g)
+    ops = sorted({n.op_type for n in g.graph.node})
+    assert "Sin" not in ops, ops
+    sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
+    # verify on real validation clips' frames + random frames
+    Xs = [np.random.default_rng(0).random((64, FE.BINS), dtype=np.float32)]
+    for f in sorted(f for f, r in rows.items() if r["split"] == "val")[:20]:
+        Xs.append(FE.normalise_db(FE.db_spectrum(D.load_real_audio(f))).astype(np.float32))
+    X = np.concatenate(Xs)
+    with torch.no_grad():
+        pt = torch.sigmoid(model(torch.from_numpy(X))).numpy()  # training form (kernel MLPs, BatchNorm)
+        pp = plain(torch.from_numpy(X)).numpy()  # exported form (constant convs, BN folded)
+    po = sess.run(["probability"], {"spectrum": X})[0]
+    err = float(np.abs(pp - po).max())
+    err_ck = float(np.abs(pt - po).max())
+    assert po.shape == (len(X), 1)
+    # The trained small model is float32-sensitive: torch f32 itself differs from a float64
+    # evaluation by ~2.4e-6, so ORT-vs-torch agreement is asserted at 1e-5 (the tract test's tolerance).
+    assert err < 1e-5, err  # ONNX graph vs the torch module it was exported from
+    assert err_ck < 1e-5, err_ck  # vs the CKCNN itself (BN folding reorders float ops)
+    Xr, meta = reference_frames(rows)
+    yr = sess.run(["probability"], {"spectrum": Xr})[0]
+    with torch.no_grad():
+        yt = plain(torch.from_numpy(Xr)).numpy()
+    ref = {"model": os.path.basename(path), "input_shape": list(Xr.shape),
+           "input": [float(v) for v in Xr.reshape(-1)], "output": [float(v) for v in yr.reshape(-1)],
+           "frames": meta, "note": "outputs computed with onnxruntime from the exported ONNX; "
+                                   f"max |onnxruntime - torch| on these frames = {float(np.abs(yr - yt).max()):.2e}"}
+    json.dump(ref, open(os.path.join(out_dir, f"whistle-ckcnn-{name}.reference.json"), "w"))
+    sha = hashlib.sha256(open(path, "rb").read()).hexdigest()
+    info = {"file": os.path.basename(path), "sha256": sha, "ops": ops, "max_abs_err_vs_torch_plain": err, "max_abs_err_vs_torch_ckcnn": err_ck,
+            "frames_checked": int(len(X)), "reference_outputs": [round(float(v), 6) for v in yr.reshape(-1)]}
+    print(json.dumps(info))
+    return info
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--models", nargs="+", default=["small", "reference"])
+    ap.add_argument("--out", default=HERE)
+    a = ap.parse_args()
+    torch.set_num_threads(1)
+    rows = D.load_labels()
+    res = {n: export(n, rows, a.out) for n in a.models}
+    json.dump(res, open(os.path.join(a.out, "export.json"), "w"), indent=1)
+
+
+if __name__ == "__main__":
+    main()
