@@ -82,43 +82,68 @@ impl Stft {
     }
 
     /// Computes the features of one frame of exactly [`WINDOW`] samples into `out`.
+    ///
+    /// The loops are written as lane-wise maps and 8-lane reductions so they vectorise (a plain
+    /// f32 `sum`/`max` fold cannot be reordered by the compiler).
     pub fn frame(&mut self, samples: &[f32], out: &mut [f32; BINS]) -> FrameStats {
         assert_eq!(
             samples.len(),
             WINDOW,
             "an STFT frame is exactly WINDOW samples"
         );
-        let mut energy = 0.0f32;
-        let mut clipped = 0usize;
-        for ((dst, &x), &w) in self.input.iter_mut().zip(samples).zip(&self.window) {
-            *dst = x * w;
-            energy += x * x;
-            clipped += usize::from(x.abs() >= CLIP_LEVEL);
+        let mut energy = [0.0f32; LANES];
+        let mut clipped = [0u32; LANES];
+        for ((dst, x), w) in self
+            .input
+            .chunks_exact_mut(LANES)
+            .zip(samples.chunks_exact(LANES))
+            .zip(self.window.chunks_exact(LANES))
+        {
+            for l in 0..LANES {
+                dst[l] = x[l] * w[l];
+                energy[l] += x[l] * x[l];
+                clipped[l] += u32::from(x[l].abs() >= CLIP_LEVEL);
+            }
         }
         self.fft
             .process_with_scratch(&mut self.input, &mut self.spectrum, &mut self.scratch)
             .expect("buffers come from the plan, so their lengths match it");
         // dB = 20 log10(|X| * 2/512) = 10 log10(|X|^2 / 256^2); norm() (hypot) would be 7x
-        // slower, and libm's log10 per bin was 2/3 of the frame's cost (see `db_of_power`).
-        let mut max_db = f32::NEG_INFINITY;
+        // slower, and libm's log10 per bin was most of the frame's cost (see `db_of_power`).
         for (dst, c) in out.iter_mut().zip(&self.spectrum) {
-            let power = (c.re * c.re + c.im * c.im) / FULL_SCALE_POWER;
-            let db = db_of_power(power.max(POWER_FLOOR));
-            *dst = db;
-            max_db = max_db.max(db);
+            let power = (c.re * c.re + c.im * c.im) * (1.0 / FULL_SCALE_POWER);
+            *dst = db_of_power(power.max(POWER_FLOOR));
         }
-        let offset = DB_RANGE - max_db;
+        let mut lanes_max = [f32::NEG_INFINITY; LANES];
+        let (body, tail) = out.split_at(BINS - BINS % LANES);
+        for chunk in body.chunks_exact(LANES) {
+            for l in 0..LANES {
+                lanes_max[l] = if chunk[l] > lanes_max[l] {
+                    chunk[l]
+                } else {
+                    lanes_max[l]
+                };
+            }
+        }
+        let max_db = tail
+            .iter()
+            .chain(&lanes_max)
+            .fold(f32::NEG_INFINITY, |m, v| m.max(*v));
+        // In the order FEATURES.md writes it, so the loudest bin is exactly 1.
         for v in out.iter_mut() {
-            *v = ((*v + offset) / DB_RANGE).clamp(0.0, 1.0);
+            *v = ((*v - max_db + DB_RANGE) / DB_RANGE).clamp(0.0, 1.0);
         }
-        let mean_square = energy / WINDOW as f32;
+        let mean_square = energy.iter().sum::<f32>() / WINDOW as f32;
         FrameStats {
             max_db,
             level_dbfs: 10.0 * mean_square.max(POWER_FLOOR).log10(),
-            clip_fraction: clipped as f32 / WINDOW as f32,
+            clip_fraction: clipped.iter().sum::<u32>() as f32 / WINDOW as f32,
         }
     }
 }
+
+/// Lanes of the hand-split reductions (two SSE or one AVX register of f32).
+const LANES: usize = 8;
 
 #[cfg(test)]
 mod tests {
@@ -184,7 +209,8 @@ mod tests {
         let stats = Stft::new().frame(&[0.0; WINDOW], &mut out);
         assert!(
             out.iter().all(|v| *v == 1.0),
-            "all bins at the floor = the max"
+            "all bins at the floor = the max: {:?}",
+            &out[..4]
         );
         assert!(stats.level_dbfs <= -199.0);
         assert_eq!(stats.clip_fraction, 0.0);
