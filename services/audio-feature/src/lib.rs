@@ -55,8 +55,7 @@ impl AudioFeature {
         let continuous = matches!(&self.stream, Some((k, _)) if *k == key)
             && chunk.first_frame == self.next_frame;
         if !continuous {
-            match FeatureStream::new(chunk.sample_rate_hz, usize::from(chunk.channels), self.hop)
-            {
+            match FeatureStream::new(chunk.sample_rate_hz, usize::from(chunk.channels), self.hop) {
                 Ok(s) => {
                     if self.stream.is_some() {
                         self.restarts += 1;

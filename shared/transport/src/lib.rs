@@ -453,8 +453,8 @@ impl Waiter {
 /// Sets up `tracing` for a service: stderr, level from `RUST_LOG` (default `info`), every line
 /// tagged with the service name. iceoryx2's own logs arrive through the same subscriber.
 pub fn init_logging(service: &'static str) {
-    use tracing_subscriber::EnvFilter;
     use std::io::IsTerminal as _;
+    use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
     // iceoryx2 warns on every start that no config file exists (we configure it in code).
     if std::env::var_os("RUST_LOG").is_none() {
