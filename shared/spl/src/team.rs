@@ -1,0 +1,425 @@
+//! refsense's team message: a compact, versioned announcement of referee signals (whistle,
+//! gesture) and an optional small robot status. Always at most 128 bytes (36 at most today).
+//!
+//! Layout v1 (little-endian, packed):
+//!
+//! | offset | size | field |
+//! |---|---|---|
+//! | 0 | 2 | magic `RF` |
+//! | 2 | 1 | version = 1 |
+//! | 3 | 1 | player number 1..=20 |
+//! | 4 | 1 | team number (not 255) |
+//! | 5 | 1 | flags: bit 0 whistle, bit 1 gesture, bit 2 status, bit 3 times refer to a GameController packet; other bits 0 |
+//! | 6 | 2 | message counter (per robot, wraps) |
+//! | 8 | 1 | reference packet number (bit 3 set), else 0 |
+//! | 9.. | 10 | whistle: start offset ms i32, confidence f32 [0,1], channels voted u8, channels used u8 (voted <= used <= 8) |
+//! | .. | 9 | gesture: first-frame offset ms i32, probability f32 [0,1], kind u8 (1 ready, 2 kick-in for the sender's team, 3 kick-in for the opponent) |
+//! | .. | 8 | status: x mm i16, y mm i16, theta mrad i16, fallen u8 0/1, ball age 0.1 s u8 (255 = never / older) |
+//!
+//! Times are offsets in ms from a reference event every teammate also observed: the arrival of
+//! GameController packet number N (bit 3 set), or, when the sender has no recent GameController
+//! packet, the moment the message was sent (receivers then use their arrival time).
+
+use crate::{MAX_NUM_PLAYERS, f32_le, i16_le, i32_le, u16_le};
+
+pub const TEAM_MESSAGE_MAGIC: [u8; 2] = *b"RF";
+pub const TEAM_MESSAGE_VERSION: u8 = 1;
+
+const HEADER_SIZE: usize = 9;
+const WHISTLE_SIZE: usize = 10;
+const GESTURE_SIZE: usize = 9;
+const STATUS_SIZE: usize = 8;
+const FLAG_WHISTLE: u8 = 1;
+const FLAG_GESTURE: u8 = 2;
+const FLAG_STATUS: u8 = 4;
+const FLAG_GC_REFERENCE: u8 = 8;
+const KNOWN_FLAGS: u8 = FLAG_WHISTLE | FLAG_GESTURE | FLAG_STATUS | FLAG_GC_REFERENCE;
+const MAX_CHANNELS: u8 = 8;
+
+/// Why a team message was rejected (or cannot be encoded).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TeamMessageError {
+    #[error("too short: {got} bytes, a team message has at least {HEADER_SIZE}")]
+    TooShort { got: usize },
+    #[error("not a refsense team message (magic {got:?})")]
+    WrongMagic { got: [u8; 2] },
+    #[error("unsupported team message version {got}, expected {TEAM_MESSAGE_VERSION}")]
+    WrongVersion { got: u8 },
+    #[error("invalid player number {got}, expected 1..=20")]
+    InvalidPlayer { got: u8 },
+    #[error("invalid team number 255")]
+    InvalidTeam,
+    #[error("unknown flag bits {got:#04x}")]
+    UnknownFlags { got: u8 },
+    #[error("wrong length: {got} bytes, the flags announce {expected}")]
+    WrongLength { got: usize, expected: usize },
+    #[error("reference packet number {got} given without a GameController reference")]
+    StrayReference { got: u8 },
+    #[error("{field} = {value} is outside [0, 1]")]
+    OutOfUnitRange { field: &'static str, value: f32 },
+    #[error("channels voted {voted} / used {used}: need voted <= used <= 8")]
+    InvalidChannels { voted: u8, used: u8 },
+    #[error("unknown gesture code {got}")]
+    UnknownGesture { got: u8 },
+    #[error("invalid fallen value {got}")]
+    InvalidFallen { got: u8 },
+    #[error("invalid GameController state code {got}")]
+    InvalidState { got: u8 },
+}
+
+/// What the times in a message are offsets from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum TimeReference {
+    /// The arrival of the GameController control packet with this `packetNumber`.
+    GcPacket(u8),
+    /// The moment the message was sent.
+    SendTime,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WhistleAnnouncement {
+    /// Whistle start relative to the message's [`TimeReference`], ms.
+    pub offset_ms: i32,
+    pub confidence: f32,
+    pub channels_voted: u8,
+    pub channels_used: u8,
+}
+
+/// The referee signal a gesture announces. Kick-ins are sent resolved to a team, not as the
+/// image direction the sender saw: teammates look at the referee from different headings, so
+/// "left" means nothing to them; "the sender's team kicks" does.
+#[repr(u8)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum GestureKind {
+    Ready = 1,
+    /// Kick-in (or another hidden-team set play) for the sender's team.
+    KickInOwnTeam = 2,
+    /// Kick-in for the opponent.
+    KickInOpponent = 3,
+}
+
+impl GestureKind {
+    pub fn from_code(code: u8) -> Option<GestureKind> {
+        match code {
+            1 => Some(GestureKind::Ready),
+            2 => Some(GestureKind::KickInOwnTeam),
+            3 => Some(GestureKind::KickInOpponent),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            GestureKind::Ready => "ready",
+            GestureKind::KickInOwnTeam => "kick_in_own_team",
+            GestureKind::KickInOpponent => "kick_in_opponent",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GestureAnnouncement {
+    /// First frame of the gesture relative to the message's [`TimeReference`], ms.
+    pub offset_ms: i32,
+    pub probability: f32,
+    pub kind: GestureKind,
+}
+
+/// A small robot status (optional: it costs budget).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RobotStatus {
+    pub pose_x_mm: i16,
+    pub pose_y_mm: i16,
+    pub pose_theta_mrad: i16,
+    pub fallen: bool,
+    /// Ball age in 0.1 s; 255 = never seen or older than 25.4 s.
+    pub ball_age_ds: u8,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TeamMessage {
+    pub player_number: u8,
+    pub team_number: u8,
+    pub counter: u16,
+    pub time_reference: TimeReference,
+    pub whistle: Option<WhistleAnnouncement>,
+    pub gesture: Option<GestureAnnouncement>,
+    pub status: Option<RobotStatus>,
+}
+
+impl TeamMessage {
+    /// Encoded size of this message.
+    pub fn encoded_len(&self) -> usize {
+        HEADER_SIZE
+            + if self.whistle.is_some() {
+                WHISTLE_SIZE
+            } else {
+                0
+            }
+            + if self.gesture.is_some() {
+                GESTURE_SIZE
+            } else {
+                0
+            }
+            + if self.status.is_some() {
+                STATUS_SIZE
+            } else {
+                0
+            }
+    }
+
+    /// The wire bytes, or why receivers would reject them.
+    pub fn encode(&self) -> Result<Vec<u8>, TeamMessageError> {
+        self.validate()?;
+        let mut b = Vec::with_capacity(self.encoded_len());
+        b.extend_from_slice(&TEAM_MESSAGE_MAGIC);
+        b.push(TEAM_MESSAGE_VERSION);
+        b.push(self.player_number);
+        b.push(self.team_number);
+        let (reference_flag, reference_packet) = match self.time_reference {
+            TimeReference::GcPacket(n) => (FLAG_GC_REFERENCE, n),
+            TimeReference::SendTime => (0, 0),
+        };
+        b.push(
+            reference_flag
+                | if self.whistle.is_some() {
+                    FLAG_WHISTLE
+                } else {
+                    0
+                }
+                | if self.gesture.is_some() {
+                    FLAG_GESTURE
+                } else {
+                    0
+                }
+                | if self.status.is_some() {
+                    FLAG_STATUS
+                } else {
+                    0
+                },
+        );
+        b.extend_from_slice(&self.counter.to_le_bytes());
+        b.push(reference_packet);
+        if let Some(w) = &self.whistle {
+            b.extend_from_slice(&w.offset_ms.to_le_bytes());
+            b.extend_from_slice(&w.confidence.to_le_bytes());
+            b.push(w.channels_voted);
+            b.push(w.channels_used);
+        }
+        if let Some(g) = &self.gesture {
+            b.extend_from_slice(&g.offset_ms.to_le_bytes());
+            b.extend_from_slice(&g.probability.to_le_bytes());
+            b.push(g.kind as u8);
+        }
+        if let Some(s) = &self.status {
+            b.extend_from_slice(&s.pose_x_mm.to_le_bytes());
+            b.extend_from_slice(&s.pose_y_mm.to_le_bytes());
+            b.extend_from_slice(&s.pose_theta_mrad.to_le_bytes());
+            b.push(u8::from(s.fallen));
+            b.push(s.ball_age_ds);
+        }
+        debug_assert_eq!(b.len(), self.encoded_len(), "encoded_len must match encode");
+        Ok(b)
+    }
+
+    pub fn parse(bytes: &[u8]) -> Result<TeamMessage, TeamMessageError> {
+        if bytes.len() < HEADER_SIZE {
+            return Err(TeamMessageError::TooShort { got: bytes.len() });
+        }
+        let magic = [bytes[0], bytes[1]];
+        if magic != TEAM_MESSAGE_MAGIC {
+            return Err(TeamMessageError::WrongMagic { got: magic });
+        }
+        if bytes[2] != TEAM_MESSAGE_VERSION {
+            return Err(TeamMessageError::WrongVersion { got: bytes[2] });
+        }
+        let flags = bytes[5];
+        if flags & !KNOWN_FLAGS != 0 {
+            return Err(TeamMessageError::UnknownFlags {
+                got: flags & !KNOWN_FLAGS,
+            });
+        }
+        let has = |f: u8| flags & f != 0;
+        let expected = HEADER_SIZE
+            + if has(FLAG_WHISTLE) { WHISTLE_SIZE } else { 0 }
+            + if has(FLAG_GESTURE) { GESTURE_SIZE } else { 0 }
+            + if has(FLAG_STATUS) { STATUS_SIZE } else { 0 };
+        if bytes.len() != expected {
+            return Err(TeamMessageError::WrongLength {
+                got: bytes.len(),
+                expected,
+            });
+        }
+        let time_reference = if has(FLAG_GC_REFERENCE) {
+            TimeReference::GcPacket(bytes[8])
+        } else if bytes[8] != 0 {
+            return Err(TeamMessageError::StrayReference { got: bytes[8] });
+        } else {
+            TimeReference::SendTime
+        };
+        let mut at = HEADER_SIZE;
+        let whistle = if has(FLAG_WHISTLE) {
+            let w = WhistleAnnouncement {
+                offset_ms: i32_le(bytes, at),
+                confidence: f32_le(bytes, at + 4),
+                channels_voted: bytes[at + 8],
+                channels_used: bytes[at + 9],
+            };
+            at += WHISTLE_SIZE;
+            Some(w)
+        } else {
+            None
+        };
+        let gesture = if has(FLAG_GESTURE) {
+            let code = bytes[at + 8];
+            let g = GestureAnnouncement {
+                offset_ms: i32_le(bytes, at),
+                probability: f32_le(bytes, at + 4),
+                kind: GestureKind::from_code(code)
+                    .ok_or(TeamMessageError::UnknownGesture { got: code })?,
+            };
+            at += GESTURE_SIZE;
+            Some(g)
+        } else {
+            None
+        };
+        let status = if has(FLAG_STATUS) {
+            let fallen = match bytes[at + 6] {
+                0 => false,
+                1 => true,
+                got => return Err(TeamMessageError::InvalidFallen { got }),
+            };
+            Some(RobotStatus {
+                pose_x_mm: i16_le(bytes, at),
+                pose_y_mm: i16_le(bytes, at + 2),
+                pose_theta_mrad: i16_le(bytes, at + 4),
+                fallen,
+                ball_age_ds: bytes[at + 7],
+            })
+        } else {
+            None
+        };
+        let message = TeamMessage {
+            player_number: bytes[3],
+            team_number: bytes[4],
+            counter: u16_le(bytes, 6),
+            time_reference,
+            whistle,
+            gesture,
+            status,
+        };
+        message.validate()?;
+        Ok(message)
+    }
+
+    fn validate(&self) -> Result<(), TeamMessageError> {
+        if self.player_number == 0 || usize::from(self.player_number) > MAX_NUM_PLAYERS {
+            return Err(TeamMessageError::InvalidPlayer {
+                got: self.player_number,
+            });
+        }
+        if self.team_number == 255 {
+            return Err(TeamMessageError::InvalidTeam);
+        }
+        let unit = |field: &'static str, value: f32| {
+            if (0.0..=1.0).contains(&value) {
+                Ok(())
+            } else {
+                Err(TeamMessageError::OutOfUnitRange { field, value })
+            }
+        };
+        if let Some(w) = &self.whistle {
+            unit("whistle confidence", w.confidence)?;
+            if w.channels_voted > w.channels_used || w.channels_used > MAX_CHANNELS {
+                return Err(TeamMessageError::InvalidChannels {
+                    voted: w.channels_voted,
+                    used: w.channels_used,
+                });
+            }
+        }
+        if let Some(g) = &self.gesture {
+            unit("gesture probability", g.probability)?;
+        }
+        Ok(())
+    }
+
+    /// The largest message this format can carry: every section present.
+    pub fn largest() -> TeamMessage {
+        TeamMessage {
+            player_number: 20,
+            team_number: 254,
+            counter: u16::MAX,
+            time_reference: TimeReference::GcPacket(255),
+            whistle: Some(WhistleAnnouncement {
+                offset_ms: i32::MIN,
+                confidence: 1.0,
+                channels_voted: 8,
+                channels_used: 8,
+            }),
+            gesture: Some(GestureAnnouncement {
+                offset_ms: i32::MAX,
+                probability: 1.0,
+                kind: GestureKind::KickInOpponent,
+            }),
+            status: Some(RobotStatus {
+                pose_x_mm: i16::MIN,
+                pose_y_mm: i16::MAX,
+                pose_theta_mrad: -3142,
+                fallen: true,
+                ball_age_ds: 255,
+            }),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::TEAM_MESSAGE_MAX_BYTES;
+
+    #[test]
+    fn largest_message_fits_the_128_byte_limit() {
+        let bytes = TeamMessage::largest().encode().unwrap();
+        assert_eq!(bytes.len(), 36);
+        assert!(bytes.len() <= TEAM_MESSAGE_MAX_BYTES);
+        assert_eq!(TeamMessage::parse(&bytes), Ok(TeamMessage::largest()));
+    }
+
+    #[test]
+    fn rejects_truncated_padded_and_foreign_messages() {
+        let bytes = TeamMessage::largest().encode().unwrap();
+        assert!(matches!(
+            TeamMessage::parse(&bytes[..35]),
+            Err(TeamMessageError::WrongLength { .. })
+        ));
+        let mut padded = bytes.clone();
+        padded.push(0);
+        assert!(TeamMessage::parse(&padded).is_err());
+        let mut foreign = bytes.clone();
+        foreign[0] = b'B';
+        assert!(matches!(
+            TeamMessage::parse(&foreign),
+            Err(TeamMessageError::WrongMagic { .. })
+        ));
+        let mut flags = bytes.clone();
+        flags[5] |= 0x10;
+        assert!(matches!(
+            TeamMessage::parse(&flags),
+            Err(TeamMessageError::UnknownFlags { got: 0x10 })
+        ));
+        assert!(TeamMessage::parse(&bytes[..3]).is_err());
+    }
+
+    #[test]
+    fn encoding_refuses_what_parsing_would_reject() {
+        let mut m = TeamMessage::largest();
+        m.whistle.as_mut().unwrap().confidence = f32::NAN;
+        assert!(m.encode().is_err());
+        let mut m = TeamMessage::largest();
+        m.whistle.as_mut().unwrap().channels_voted = 9;
+        assert!(m.encode().is_err());
+        let mut m = TeamMessage::largest();
+        m.player_number = 0;
+        assert!(m.encode().is_err());
+    }
+}

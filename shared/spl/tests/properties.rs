@@ -1,0 +1,232 @@
+//! Property tests: no parser panics on any input, and encode/decode round-trips.
+
+use proptest::prelude::*;
+use refsense_spl::{
+    CONTROL_PACKET_SIZE, CONTROL_VERSION, CompetitionPhase, CompetitionType, ControlKind,
+    ControlPacket, GamePhase, GestureAnnouncement, GestureKind, KICKING_TEAM_NONE, Penalty,
+    PlayerInfo, RobotStatus, STATUS_PACKET_SIZE, SetPlay, State, StatusPacket,
+    TEAM_MESSAGE_MAX_BYTES, TeamColour, TeamInfo, TeamMessage, TimeReference, WhistleAnnouncement,
+    parse_control, parse_control_any,
+};
+
+fn pick<T: Copy + std::fmt::Debug + 'static>(all: &'static [T]) -> impl Strategy<Value = T> {
+    proptest::sample::select(all)
+}
+
+fn player() -> impl Strategy<Value = PlayerInfo> {
+    (pick(Penalty::ALL), any::<u8>()).prop_map(|(penalty, secs_till_unpenalised)| PlayerInfo {
+        penalty,
+        secs_till_unpenalised,
+    })
+}
+
+fn team(number: u8) -> impl Strategy<Value = TeamInfo> {
+    (
+        pick(TeamColour::ALL),
+        pick(TeamColour::ALL),
+        0u8..=20,
+        any::<u8>(),
+        any::<u8>(),
+        any::<u16>(),
+        any::<u16>(),
+        proptest::array::uniform20(player()),
+    )
+        .prop_map(
+            move |(fc, gc, goalkeeper, score, penalty_shot, single_shots, budget, players)| {
+                TeamInfo {
+                    team_number: number,
+                    field_player_colour: fc,
+                    goalkeeper_colour: gc,
+                    goalkeeper,
+                    score,
+                    penalty_shot,
+                    single_shots,
+                    message_budget: budget,
+                    players,
+                }
+            },
+        )
+}
+
+fn control() -> impl Strategy<Value = ControlPacket> {
+    (any::<u8>(), any::<u8>())
+        .prop_filter("distinct teams", |(a, b)| a != b)
+        .prop_flat_map(|(a, b)| {
+            (
+                (
+                    prop_oneof![Just(ControlKind::Robots), Just(ControlKind::Monitor)],
+                    any::<u8>(),
+                    1u8..=20,
+                    pick(CompetitionPhase::ALL),
+                    pick(CompetitionType::ALL),
+                    pick(GamePhase::ALL),
+                    pick(State::ALL),
+                    pick(SetPlay::ALL),
+                ),
+                (
+                    any::<bool>(),
+                    prop_oneof![Just(a), Just(b), Just(KICKING_TEAM_NONE)],
+                    any::<i16>(),
+                    any::<i16>(),
+                    team(a),
+                    team(b),
+                ),
+            )
+        })
+        .prop_map(
+            |(
+                (kind, packet_number, ppt, cphase, ctype, gphase, state, set_play),
+                (first_half, kicking_team, secs, sec2, t0, t1),
+            )| ControlPacket {
+                kind,
+                version: CONTROL_VERSION,
+                packet_number,
+                players_per_team: ppt,
+                competition_phase: cphase,
+                competition_type: ctype,
+                game_phase: gphase,
+                state,
+                set_play,
+                first_half,
+                kicking_team,
+                secs_remaining: secs,
+                secondary_time: sec2,
+                teams: [t0, t1],
+            },
+        )
+}
+
+fn unit() -> impl Strategy<Value = f32> {
+    0.0f32..=1.0
+}
+
+fn team_message() -> impl Strategy<Value = TeamMessage> {
+    let whistle =
+        (any::<i32>(), unit(), 0u8..=8, 0u8..=8).prop_map(|(o, c, a, b)| WhistleAnnouncement {
+            offset_ms: o,
+            confidence: c,
+            channels_voted: a.min(b),
+            channels_used: a.max(b),
+        });
+    let gesture = (
+        any::<i32>(),
+        unit(),
+        prop_oneof![
+            Just(GestureKind::Ready),
+            Just(GestureKind::KickInOwnTeam),
+            Just(GestureKind::KickInOpponent)
+        ],
+    )
+        .prop_map(|(offset_ms, probability, kind)| GestureAnnouncement {
+            offset_ms,
+            probability,
+            kind,
+        });
+    let status = (
+        any::<i16>(),
+        any::<i16>(),
+        any::<i16>(),
+        any::<bool>(),
+        any::<u8>(),
+    )
+        .prop_map(|(x, y, t, fallen, age)| RobotStatus {
+            pose_x_mm: x,
+            pose_y_mm: y,
+            pose_theta_mrad: t,
+            fallen,
+            ball_age_ds: age,
+        });
+    (
+        1u8..=20,
+        0u8..=254,
+        any::<u16>(),
+        prop_oneof![
+            Just(TimeReference::SendTime),
+            any::<u8>().prop_map(TimeReference::GcPacket)
+        ],
+        proptest::option::of(whistle),
+        proptest::option::of(gesture),
+        proptest::option::of(status),
+    )
+        .prop_map(
+            |(player_number, team_number, counter, time_reference, whistle, gesture, status)| {
+                TeamMessage {
+                    player_number,
+                    team_number,
+                    counter,
+                    time_reference,
+                    whistle,
+                    gesture,
+                    status,
+                }
+            },
+        )
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(2000))]
+
+    #[test]
+    fn parsers_never_panic_on_arbitrary_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..200)) {
+        let _ = parse_control_any(&bytes, CONTROL_VERSION);
+        let _ = StatusPacket::parse(&bytes);
+        let _ = TeamMessage::parse(&bytes);
+    }
+
+    #[test]
+    fn parsers_never_panic_on_right_sized_bytes_with_valid_headers(
+        mut control in proptest::collection::vec(any::<u8>(), CONTROL_PACKET_SIZE),
+        mut status in proptest::collection::vec(any::<u8>(), STATUS_PACKET_SIZE),
+        mut team in proptest::collection::vec(any::<u8>(), 9..40),
+    ) {
+        control[..5].copy_from_slice(b"RGme\x12");
+        status[..5].copy_from_slice(b"RGrt\x04");
+        team[..3].copy_from_slice(b"RF\x01");
+        let _ = parse_control(&control, CONTROL_VERSION);
+        let _ = StatusPacket::parse(&status);
+        let _ = TeamMessage::parse(&team);
+    }
+
+    #[test]
+    fn control_packets_round_trip(p in control()) {
+        prop_assert_eq!(parse_control_any(&p.encode(), CONTROL_VERSION), Ok(p));
+    }
+
+    #[test]
+    fn accepted_control_bytes_re_encode_identically(p in control(), at in 0usize..CONTROL_PACKET_SIZE, v in any::<u8>()) {
+        let mut bytes = p.encode();
+        bytes[at] = v;
+        if let Ok(q) = parse_control_any(&bytes, CONTROL_VERSION) {
+            prop_assert_eq!(q.encode(), bytes);
+        }
+    }
+
+    #[test]
+    fn status_packets_round_trip(
+        player in 1u8..=20, team in any::<u8>(), fallen in any::<bool>(),
+        pose in proptest::array::uniform3(-1e5f32..1e5), age in -1f32..1e4,
+        ball in proptest::array::uniform2(-1e5f32..1e5),
+    ) {
+        let s = StatusPacket { player_number: player, team_number: team, fallen, pose, ball_age_s: age, ball_mm: ball };
+        prop_assert_eq!(StatusPacket::parse(&s.encode().unwrap()), Ok(s));
+    }
+
+    #[test]
+    fn team_messages_round_trip_within_128_bytes(m in team_message()) {
+        let bytes = m.encode().unwrap();
+        prop_assert!(bytes.len() <= TEAM_MESSAGE_MAX_BYTES);
+        prop_assert_eq!(bytes.len(), m.encoded_len());
+        prop_assert_eq!(TeamMessage::parse(&bytes), Ok(m));
+    }
+
+    #[test]
+    fn accepted_team_bytes_re_encode_identically(m in team_message(), at in 0usize..36, v in any::<u8>()) {
+        let mut bytes = m.encode().unwrap();
+        let at = at % bytes.len();
+        bytes[at] = v;
+        if let Ok(q) = TeamMessage::parse(&bytes) {
+            // NaN payload bits aside (rejected anyway), parsing is injective.
+            prop_assert_eq!(q.encode().unwrap(), bytes);
+        }
+    }
+}
