@@ -1,0 +1,287 @@
+//! team-comms configuration (TOML). Every key has a default; see README.md for the meaning.
+
+use serde::Deserialize;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Competition {
+    /// 45 s ready delay, READY never sent (STANDBY -> SET), kicking team hidden on free kicks.
+    ChampionsCup,
+    /// 35 s ready delay, READY is sent.
+    ChallengeShield,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    pub team_number: u8,
+    pub player_number: u8,
+    /// Robots of the team on the field when the GameController has not told us yet.
+    pub players_per_team: u8,
+    pub competition: Competition,
+    /// Control packet version we accept (18 = SPL 2025).
+    pub control_version: u8,
+    /// Length of a half, for the budget reserve.
+    pub half_duration_s: u32,
+    /// This robot's heading in its own-team field frame (+x towards the opponent goal), rad.
+    /// Used to turn a kick-in gesture's image direction into a team; a fixed assumption until a
+    /// localisation topic exists.
+    pub heading_rad: f32,
+    pub network: NetworkConfig,
+    pub budget: BudgetConfig,
+    pub whistle: WhistleConfig,
+    pub gesture: GestureConfig,
+    pub decision: DecisionConfig,
+    pub test: TestConfig,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            team_number: 24,
+            player_number: 1,
+            players_per_team: 7,
+            competition: Competition::ChampionsCup,
+            control_version: refsense_spl::CONTROL_VERSION,
+            half_duration_s: 600,
+            heading_rad: core::f32::consts::FRAC_PI_2,
+            network: NetworkConfig::default(),
+            budget: BudgetConfig::default(),
+            whistle: WhistleConfig::default(),
+            gesture: GestureConfig::default(),
+            decision: DecisionConfig::default(),
+            test: TestConfig::default(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NetworkConfig {
+    /// Where control packets arrive (GameController broadcasts to port 3838).
+    pub control_bind: String,
+    /// GameController port for status packets (sent to the control packets' source address).
+    pub status_port: u16,
+    /// Status packets per second: 1..=2 (the GameController accepts at most 2).
+    pub status_rate_hz: f32,
+    /// Where teammates' messages arrive; empty = `0.0.0.0:<10000 + team>`.
+    pub team_bind: String,
+    /// Where team messages go; empty = `255.255.255.255:<10000 + team>` (broadcast only: unicast
+    /// between robots is forbidden). Tests list loopback addresses, one per robot.
+    pub team_destinations: Vec<String>,
+}
+
+impl Default for NetworkConfig {
+    fn default() -> Self {
+        NetworkConfig {
+            control_bind: format!("0.0.0.0:{}", refsense_spl::CONTROL_PORT),
+            status_port: refsense_spl::STATUS_PORT,
+            status_rate_hz: 1.0,
+            team_bind: String::new(),
+            team_destinations: Vec::new(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BudgetConfig {
+    /// Never spend below this many messages (teammates may be sending at the same time).
+    pub floor: u16,
+    /// Optional traffic (repeat copies, status) keeps `floor + reserve_per_minute * minutes
+    /// left in the game` for the signals still to come.
+    pub reserve_per_minute: f32,
+    /// Copies of each announcement (the first counts against `floor`, the rest against the
+    /// reserve): 2 copies survive 30 % loss 91 % of the time.
+    pub copies: u8,
+    pub copy_interval_ms: u64,
+    /// Copies of a ready-gesture announcement: a missed ready gesture costs the whole walk-in,
+    /// and there is one per STANDBY.
+    pub ready_copies: u8,
+    /// A robot that heard the whistle stays silent only when this many more robots than the
+    /// whistle policy needs have already announced it (robustness against lost messages).
+    pub extra_announcers: u8,
+    /// Per-player back-off before announcing, times the robot's rank among the active players,
+    /// so the first announcement usually arrives before the others decide whether to speak.
+    pub backoff_per_rank_ms: u64,
+    pub whistle_refractory_ms: u64,
+    pub ready_refractory_ms: u64,
+    pub kick_in_refractory_ms: u64,
+    /// Seconds between periodic status messages; 0 = none (they cost budget).
+    pub status_message_interval_s: u64,
+}
+
+impl Default for BudgetConfig {
+    fn default() -> Self {
+        BudgetConfig {
+            floor: 12,
+            reserve_per_minute: 4.0,
+            copies: 2,
+            copy_interval_ms: 100,
+            ready_copies: 3,
+            extra_announcers: 1,
+            backoff_per_rank_ms: 25,
+            whistle_refractory_ms: 5_000,
+            ready_refractory_ms: 10_000,
+            kick_in_refractory_ms: 5_000,
+            status_message_interval_s: 0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WhistleMode {
+    /// At least `min_robots` distinct active robots within `window_ms`.
+    Count,
+    /// As `Count`, and the sum of confidence x (channels voted / channels used) >= `min_weight`.
+    Weighted,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WhistleConfig {
+    pub mode: WhistleMode,
+    pub min_robots: u8,
+    pub min_weight: f32,
+    pub window_ms: u64,
+    /// Own detections below this confidence are ignored.
+    pub min_confidence: f32,
+    /// Delay the GameController adds after kick-off and goal whistles.
+    pub gc_delay_ms: u64,
+}
+
+impl Default for WhistleConfig {
+    fn default() -> Self {
+        WhistleConfig {
+            mode: WhistleMode::Count,
+            min_robots: 2,
+            min_weight: 1.0,
+            window_ms: 1_000,
+            min_confidence: 0.5,
+            gc_delay_ms: 15_000,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GestureConfig {
+    pub min_probability: f32,
+    /// Player that moves first on a ready gesture; 0 = the highest-numbered active player.
+    pub first_mover: u8,
+    /// How long the others wait for an illegal-motion-in-standby penalty before following.
+    pub follow_delay_ms: u64,
+    /// Kick-in gestures this long before the GameController shows the set play still count.
+    pub kick_in_lead_ms: u64,
+}
+
+impl Default for GestureConfig {
+    fn default() -> Self {
+        GestureConfig {
+            min_probability: 0.6,
+            first_mover: 0,
+            follow_delay_ms: 3_000,
+            kick_in_lead_ms: 3_000,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DecisionConfig {
+    /// A referee-triggered state the GameController has not confirmed this long after the
+    /// expected confirmation is withdrawn.
+    pub confirmation_grace_ms: u64,
+}
+
+impl Default for DecisionConfig {
+    fn default() -> Self {
+        DecisionConfig {
+            confirmation_grace_ms: 5_000,
+        }
+    }
+}
+
+/// Hooks for tests and the demo; all off by default.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TestConfig {
+    /// Drop this fraction of received control and team packets (simulated loss).
+    pub rx_drop_probability: f64,
+    pub rx_drop_seed: u64,
+    /// Also accept whistle/gesture events as JSON lines on this UDP address (loopback only).
+    pub inject_bind: String,
+    /// Print every decision change and every sent team message as a JSON line on stdout.
+    pub print_events: bool,
+    /// Do not use iceoryx2 (no whistle/gesture subscriptions, no decision publisher).
+    pub no_iceoryx: bool,
+}
+
+impl Config {
+    pub fn from_toml(text: &str) -> Result<Config, toml::de::Error> {
+        toml::from_str(text)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if !(1..=20).contains(&self.player_number) {
+            return Err(format!(
+                "player_number {} is not in 1..=20",
+                self.player_number
+            ));
+        }
+        if self.team_number == 255 {
+            return Err("team_number 255 is reserved".into());
+        }
+        if !(1.0..=2.0).contains(&self.network.status_rate_hz) {
+            return Err(format!(
+                "network.status_rate_hz {} must be 1..=2 (the GameController accepts <= 2/s)",
+                self.network.status_rate_hz
+            ));
+        }
+        if self.budget.copies == 0 || self.budget.ready_copies == 0 {
+            return Err("budget.copies and budget.ready_copies must be >= 1".into());
+        }
+        if !(0.0..1.0).contains(&self.test.rx_drop_probability) {
+            return Err("test.rx_drop_probability must be in [0, 1)".into());
+        }
+        Ok(())
+    }
+
+    pub fn team_port(&self) -> u16 {
+        refsense_spl::team_port(self.team_number)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_config_takes_the_defaults_and_is_valid() {
+        let c = Config::from_toml("").unwrap();
+        assert_eq!(c.network.status_port, 3939);
+        assert_eq!(c.control_version, 18);
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn config_keys_parse_and_unknown_keys_are_rejected() {
+        let c = Config::from_toml(
+            "team_number = 5\nplayer_number = 3\ncompetition = \"challenge_shield\"\n\
+             [whistle]\nmode = \"weighted\"\nmin_weight = 1.5\n",
+        )
+        .unwrap();
+        assert_eq!(c.competition, Competition::ChallengeShield);
+        assert_eq!(c.whistle.mode, WhistleMode::Weighted);
+        assert_eq!(c.team_port(), 10005);
+        assert!(Config::from_toml("tean_number = 5").is_err());
+    }
+
+    #[test]
+    fn status_rate_above_two_per_second_is_refused() {
+        let mut c = Config::default();
+        c.network.status_rate_hz = 3.0;
+        assert!(c.validate().is_err());
+    }
+}

@@ -1,0 +1,262 @@
+//! Whistle consensus: N distinct active robots within a time window, optionally weighted by
+//! confidence and the fraction of microphone channels that voted. Times are local
+//! CLOCK_MONOTONIC, teammates' already mapped through the common clock.
+
+use crate::config::{WhistleConfig, WhistleMode};
+
+const MS: u64 = 1_000_000;
+/// Detections older than this are forgotten.
+const KEEP_NS: u64 = 10_000 * MS;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WhistleDetection {
+    pub player: u8,
+    pub time_ns: u64,
+    pub confidence: f32,
+    pub channels_voted: u8,
+    pub channels_used: u8,
+}
+
+impl WhistleDetection {
+    /// confidence x fraction of healthy channels that voted (a robot with one working
+    /// microphone that heard it counts less than one whose four microphones all did).
+    pub fn weight(&self) -> f32 {
+        let fraction = if self.channels_used == 0 {
+            1.0
+        } else {
+            f32::from(self.channels_voted) / f32::from(self.channels_used)
+        };
+        self.confidence.clamp(0.0, 1.0) * fraction.clamp(0.0, 1.0)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Agreement {
+    /// Earliest detection of the agreeing cluster.
+    pub time_ns: u64,
+    /// Bit (player - 1) per supporting robot.
+    pub supporters: u32,
+    pub weight: f32,
+    /// 1 - prod(1 - confidence): the chance that at least one supporter is right.
+    pub confidence: f32,
+}
+
+#[derive(Debug, Clone)]
+pub struct WhistleConsensus {
+    config: WhistleConfig,
+    detections: Vec<WhistleDetection>,
+}
+
+impl WhistleConsensus {
+    pub fn new(config: WhistleConfig) -> Self {
+        WhistleConsensus {
+            config,
+            detections: Vec::new(),
+        }
+    }
+
+    /// Adds a detection (a repeated announcement of the same whistle replaces the earlier).
+    pub fn add(&mut self, d: WhistleDetection) {
+        let window = self.config.window_ms * MS;
+        if let Some(old) = self
+            .detections
+            .iter_mut()
+            .find(|o| o.player == d.player && o.time_ns.abs_diff(d.time_ns) <= window)
+        {
+            *old = d;
+        } else {
+            self.detections.push(d);
+        }
+    }
+
+    pub fn forget_before(&mut self, t_ns: u64) {
+        self.detections.retain(|d| d.time_ns >= t_ns);
+    }
+
+    pub fn clear(&mut self) {
+        self.detections.clear();
+    }
+
+    /// Drops detections older than the memory horizon.
+    pub fn expire(&mut self, now_ns: u64) {
+        self.detections
+            .retain(|d| d.time_ns + KEEP_NS >= now_ns || d.time_ns > now_ns);
+    }
+
+    /// Distinct robots needed with `active` robots on the field.
+    pub fn required_robots(&self, active: u32) -> u32 {
+        u32::from(self.config.min_robots).min(active).max(1)
+    }
+
+    fn required_weight(&self, active: u32) -> f32 {
+        // With fewer robots than the policy wants, each remaining robot must be surer.
+        self.config
+            .min_weight
+            .min(0.9 * self.required_robots(active) as f32)
+    }
+
+    /// The first cluster (in time) that satisfies the policy, among detections of `active`
+    /// players (bit = player - 1) no earlier than `since_ns`.
+    pub fn agreement(&self, active_mask: u32, since_ns: u64) -> Option<Agreement> {
+        let active = active_mask.count_ones();
+        let mut ds: Vec<&WhistleDetection> = self
+            .detections
+            .iter()
+            .filter(|d| d.time_ns >= since_ns && active_mask & bit(d.player) != 0)
+            .collect();
+        ds.sort_by_key(|d| d.time_ns);
+        let window = self.config.window_ms * MS;
+        for (i, first) in ds.iter().enumerate() {
+            // Best detection per robot within the window starting at `first`.
+            let mut best: [Option<&WhistleDetection>; 20] = [None; 20];
+            for d in ds[i..]
+                .iter()
+                .take_while(|d| d.time_ns <= first.time_ns + window)
+            {
+                let slot = &mut best[usize::from(d.player - 1)];
+                if slot.is_none_or(|b| b.weight() < d.weight()) {
+                    *slot = Some(d);
+                }
+            }
+            let members: Vec<&WhistleDetection> = best.iter().flatten().copied().collect();
+            let count = members.len() as u32;
+            let weight: f32 = members.iter().map(|d| d.weight()).sum();
+            let ok = count >= self.required_robots(active)
+                && match self.config.mode {
+                    WhistleMode::Count => true,
+                    WhistleMode::Weighted => weight >= self.required_weight(active),
+                };
+            if ok {
+                return Some(Agreement {
+                    time_ns: first.time_ns,
+                    supporters: members.iter().fold(0, |m, d| m | bit(d.player)),
+                    weight,
+                    confidence: 1.0
+                        - members
+                            .iter()
+                            .map(|d| 1.0 - d.confidence.clamp(0.0, 1.0))
+                            .product::<f32>(),
+                });
+            }
+        }
+        None
+    }
+
+    /// Robots (mask) whose detections lie within the window around `t_ns`.
+    pub fn support_near(&self, t_ns: u64, active_mask: u32) -> (u32, f32) {
+        let window = self.config.window_ms * MS;
+        let mut best = [0f32; 20];
+        let mut mask = 0;
+        for d in &self.detections {
+            if d.time_ns.abs_diff(t_ns) <= window && active_mask & bit(d.player) != 0 {
+                mask |= bit(d.player);
+                let w = &mut best[usize::from(d.player - 1)];
+                *w = w.max(d.weight());
+            }
+        }
+        (mask, best.iter().sum())
+    }
+
+    /// Whether support from the robots in `mask` (summed `weight`) satisfies the policy with
+    /// `extra` robots to spare.
+    pub fn satisfied(&self, mask: u32, weight: f32, active_mask: u32, extra: u32) -> bool {
+        let active = active_mask.count_ones();
+        mask.count_ones() >= (self.required_robots(active) + extra).min(active)
+            && (self.config.mode == WhistleMode::Count || weight >= self.required_weight(active))
+    }
+}
+
+/// Bit of player `p` (1..=20) in a supporters/active mask.
+pub fn bit(p: u8) -> u32 {
+    if (1..=20).contains(&p) {
+        1 << (p - 1)
+    } else {
+        0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn det(player: u8, t_ms: u64, confidence: f32, voted: u8, used: u8) -> WhistleDetection {
+        WhistleDetection {
+            player,
+            time_ns: 1_000_000 * MS + t_ms * MS,
+            confidence,
+            channels_voted: voted,
+            channels_used: used,
+        }
+    }
+
+    const ALL5: u32 = 0b11111;
+
+    #[test]
+    fn one_robot_alone_does_not_make_a_whistle() {
+        let mut c = WhistleConsensus::new(WhistleConfig::default());
+        c.add(det(3, 0, 0.99, 4, 4));
+        assert_eq!(c.agreement(ALL5, 0), None);
+    }
+
+    #[test]
+    fn two_robots_within_one_second_make_a_whistle() {
+        let mut c = WhistleConsensus::new(WhistleConfig::default());
+        c.add(det(3, 0, 0.9, 4, 4));
+        c.add(det(1, 800, 0.8, 4, 4));
+        let a = c.agreement(ALL5, 0).unwrap();
+        assert_eq!(a.supporters, 0b101);
+        assert_eq!(a.time_ns, 1_000_000 * MS);
+        assert!((a.confidence - 0.98).abs() < 1e-4);
+    }
+
+    #[test]
+    fn two_robots_further_apart_than_the_window_do_not_agree() {
+        let mut c = WhistleConsensus::new(WhistleConfig::default());
+        c.add(det(3, 0, 0.9, 4, 4));
+        c.add(det(1, 1_200, 0.9, 4, 4));
+        assert_eq!(c.agreement(ALL5, 0), None);
+    }
+
+    #[test]
+    fn penalised_robots_do_not_vote_and_the_quorum_shrinks_with_the_team() {
+        let mut c = WhistleConsensus::new(WhistleConfig::default());
+        c.add(det(3, 0, 0.9, 4, 4));
+        c.add(det(1, 100, 0.9, 4, 4));
+        // Player 1 penalised: only player 3's vote counts, and 2 robots are still required.
+        assert_eq!(c.agreement(0b11100, 0), None);
+        // Only player 3 is left on the field: its own detection suffices.
+        assert!(c.agreement(0b00100, 0).is_some());
+    }
+
+    #[test]
+    fn repeated_announcements_of_one_robot_count_once() {
+        let mut c = WhistleConsensus::new(WhistleConfig::default());
+        c.add(det(3, 0, 0.9, 4, 4));
+        c.add(det(3, 5, 0.9, 4, 4));
+        assert_eq!(c.agreement(ALL5, 0), None);
+    }
+
+    #[test]
+    fn weighted_vote_discounts_unsure_robots_with_few_voting_channels() {
+        let config = WhistleConfig {
+            mode: WhistleMode::Weighted,
+            min_weight: 1.2,
+            ..WhistleConfig::default()
+        };
+        let mut c = WhistleConsensus::new(config);
+        c.add(det(1, 0, 0.9, 1, 4)); // 0.225
+        c.add(det(2, 100, 0.6, 2, 4)); // 0.3
+        assert_eq!(c.agreement(ALL5, 0), None);
+        c.add(det(4, 200, 0.95, 4, 4)); // 0.95 -> 1.475
+        let a = c.agreement(ALL5, 0).unwrap();
+        assert_eq!(a.supporters, 0b1011);
+    }
+
+    #[test]
+    fn detections_before_the_state_began_are_ignored() {
+        let mut c = WhistleConsensus::new(WhistleConfig::default());
+        c.add(det(3, 0, 0.9, 4, 4));
+        c.add(det(1, 100, 0.9, 4, 4));
+        assert_eq!(c.agreement(ALL5, 1_000_000 * MS + 50 * MS), None);
+    }
+}

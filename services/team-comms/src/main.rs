@@ -1,0 +1,126 @@
+//! team-comms: args -> logging -> config -> run (or decode packet files).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use team_comms::Config;
+
+#[derive(Debug, Parser)]
+#[command(
+    version,
+    about = "SPL GameController and team communication for one robot"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Print each packet file (control, monitor, status or team message) as one JSON line.
+    Decode {
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Control packet version to accept.
+        #[arg(long, default_value_t = refsense_spl::CONTROL_VERSION)]
+        control_version: u8,
+    },
+    /// Run the service.
+    Run {
+        /// TOML configuration (see README.md); defaults for every missing key.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long)]
+        team: Option<u8>,
+        #[arg(long)]
+        player: Option<u8>,
+        /// Address to receive control packets on (default 0.0.0.0:3838).
+        #[arg(long)]
+        control_bind: Option<String>,
+    },
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match Cli::parse().command {
+        Command::Decode {
+            files,
+            control_version,
+        } => decode(&files, control_version),
+        Command::Run {
+            config,
+            team,
+            player,
+            control_bind,
+        } => match load(config, team, player, control_bind).and_then(team_comms::run::run) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                tracing::error!("{e:#}");
+                ExitCode::FAILURE
+            }
+        },
+    }
+}
+
+fn load(
+    path: Option<PathBuf>,
+    team: Option<u8>,
+    player: Option<u8>,
+    control_bind: Option<String>,
+) -> Result<Config> {
+    let mut config = match &path {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("failed to read config {}", p.display()))?;
+            Config::from_toml(&text)
+                .with_context(|| format!("failed to parse config {}", p.display()))?
+        }
+        None => Config::default(),
+    };
+    if let Some(t) = team {
+        config.team_number = t;
+    }
+    if let Some(p) = player {
+        config.player_number = p;
+    }
+    if let Some(c) = control_bind {
+        config.network.control_bind = c;
+    }
+    Ok(config)
+}
+
+fn decode(files: &[PathBuf], control_version: u8) -> ExitCode {
+    let mut failed = 0;
+    for file in files {
+        let result = std::fs::read(file)
+            .map_err(|e| format!("cannot read: {e}"))
+            .and_then(|bytes| team_comms::decode::decode_packet(&bytes, control_version));
+        match result {
+            Ok(mut json) => {
+                json["file"] = serde_json::Value::String(file.display().to_string());
+                println!("{json}");
+            }
+            Err(e) => {
+                eprintln!("error: {}: {e}", file.display());
+                failed += 1;
+            }
+        }
+    }
+    if failed > 0 {
+        eprintln!(
+            "error: {failed} of {} files could not be decoded",
+            files.len()
+        );
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    }
+}

@@ -1,0 +1,529 @@
+//! Policy tests: whole teams of [`TeamComms`] in one process, wired by a simulated network
+//! and driven by a simulated GameController. No sockets, no shared memory, no wall clock.
+
+use refsense_msgs::{
+    DecisionSource, GameState, GameStateDecision, Gesture, GestureEvent, WhistleEvent,
+};
+use refsense_spl::{ControlPacket, Penalty, SetPlay, State, StatusPacket, TeamMessage};
+use team_comms::config::{Competition, WhistleMode};
+use team_comms::{Config, Input, Output, TeamComms};
+
+const MS: u64 = 1_000_000;
+const S: u64 = 1_000 * MS;
+const TEAM: u8 = 24;
+const OPPONENT: u8 = 5;
+
+struct Sim {
+    now: u64,
+    robots: Vec<TeamComms>,
+    gc: ControlPacket,
+    next_gc_ns: u64,
+    /// (sender player, bytes) of every team message sent.
+    sent: Vec<(u8, Vec<u8>)>,
+    status: Vec<(u8, u64)>,
+    decisions: Vec<Vec<(u64, GameStateDecision)>>,
+    /// Deterministic loss on every delivery (control and team), per mille.
+    loss_per_mille: u64,
+    rng: u64,
+}
+
+impl Sim {
+    fn new(players: u8, tweak: impl Fn(&mut Config)) -> Sim {
+        let robots = (1..=players)
+            .map(|p| {
+                let mut c = Config {
+                    team_number: TEAM,
+                    player_number: p,
+                    players_per_team: players,
+                    ..Config::default()
+                };
+                tweak(&mut c);
+                TeamComms::new(c)
+            })
+            .collect();
+        let mut gc = ControlPacket::new_game(TEAM, OPPONENT, players);
+        gc.kicking_team = TEAM;
+        Sim {
+            now: 1_000 * S,
+            robots,
+            gc,
+            next_gc_ns: 1_000 * S,
+            sent: Vec::new(),
+            status: Vec::new(),
+            decisions: vec![Vec::new(); usize::from(players)],
+            loss_per_mille: 0,
+            rng: 0x1234_5678,
+        }
+    }
+
+    fn lost(&mut self) -> bool {
+        self.rng ^= self.rng << 13;
+        self.rng ^= self.rng >> 7;
+        self.rng ^= self.rng << 17;
+        self.rng % 1000 < self.loss_per_mille
+    }
+
+    fn handle(&mut self, i: usize, out: Output) {
+        let player = i as u8 + 1;
+        if let Some(d) = out.decision {
+            self.decisions[i].push((self.now, d));
+        }
+        if out.status.is_some() {
+            self.status.push((player, self.now));
+        }
+        for bytes in out.team_messages {
+            assert!(bytes.len() <= 128);
+            self.sent.push((player, bytes.clone()));
+            self.gc.teams[0].message_budget = self.gc.teams[0].message_budget.saturating_sub(1);
+            for j in 0..self.robots.len() {
+                if j != i && !self.lost() {
+                    let out = self.robots[j].process(self.now + MS, Input::Team(&bytes));
+                    self.handle(j, out);
+                }
+            }
+        }
+    }
+
+    fn send_gc(&mut self) {
+        let bytes = self.gc.encode();
+        for i in 0..self.robots.len() {
+            if !self.lost() {
+                let out = self.robots[i].process(self.now, Input::Control(&bytes));
+                self.handle(i, out);
+            }
+        }
+        self.gc.packet_number = self.gc.packet_number.wrapping_add(1);
+    }
+
+    /// Advances time in 10 ms steps, with a GameController packet every 500 ms.
+    fn run_for(&mut self, duration_ns: u64) {
+        let end = self.now + duration_ns;
+        while self.now < end {
+            if self.now >= self.next_gc_ns {
+                self.send_gc();
+                self.next_gc_ns += 500 * MS;
+            }
+            for i in 0..self.robots.len() {
+                let out = self.robots[i].process(self.now, Input::Tick);
+                self.handle(i, out);
+            }
+            self.now += 10 * MS;
+        }
+    }
+
+    fn set_state(&mut self, state: State) {
+        self.gc.state = state;
+        self.run_for(600 * MS);
+    }
+
+    fn whistle(&mut self, player: u8, confidence: f32) {
+        let e = WhistleEvent {
+            start_ns: self.now - 200 * MS,
+            end_ns: self.now,
+            confidence,
+            channel_mask: 0b1111,
+            channels_used: 4,
+            ..WhistleEvent::default()
+        };
+        let i = usize::from(player - 1);
+        let out = self.robots[i].process(self.now, Input::Whistle(e));
+        self.handle(i, out);
+    }
+
+    fn gesture(&mut self, player: u8, gesture: Gesture, probability: f32) {
+        let e = GestureEvent {
+            first_frame_ns: self.now - 300 * MS,
+            last_frame_ns: self.now,
+            frames: 4,
+            probability,
+            gesture: gesture as u8,
+            _reserved: [0; 7],
+        };
+        let i = usize::from(player - 1);
+        let out = self.robots[i].process(self.now, Input::Gesture(e));
+        self.handle(i, out);
+    }
+
+    fn state_of(&self, player: u8) -> GameState {
+        GameState::from_code(self.robots[usize::from(player - 1)].decision().state).unwrap()
+    }
+
+    fn decision_of(&self, player: u8) -> GameStateDecision {
+        self.robots[usize::from(player - 1)].decision()
+    }
+
+    fn all_in(&self, state: GameState) -> bool {
+        (1..=self.robots.len() as u8).all(|p| self.state_of(p) == state)
+    }
+
+    fn penalise(&mut self, player: u8, penalty: Penalty) {
+        self.gc.teams[0].players[usize::from(player - 1)].penalty = penalty;
+    }
+}
+
+fn source(d: &GameStateDecision) -> DecisionSource {
+    DecisionSource::from_code(d.source).unwrap()
+}
+
+#[test]
+fn two_robots_hearing_the_kick_off_whistle_move_the_whole_team_to_playing() {
+    let mut sim = Sim::new(5, |_| {});
+    sim.set_state(State::Set);
+    assert!(sim.all_in(GameState::Set));
+    let t_whistle = sim.now - 200 * MS;
+    sim.whistle(2, 0.9);
+    sim.run_for(100 * MS);
+    assert!(sim.all_in(GameState::Set), "one robot is not enough");
+    sim.whistle(4, 0.8);
+    sim.run_for(300 * MS);
+    assert!(sim.all_in(GameState::Playing));
+    let d = sim.decision_of(1);
+    assert_eq!(source(&d), DecisionSource::Teammates);
+    assert_eq!(source(&sim.decision_of(2)), DecisionSource::OwnSignal);
+    assert_eq!(d.gc_state, GameState::Set as u8);
+    assert_eq!(d.supporters_mask, 0b01010);
+    assert_eq!(d.since_ns, t_whistle);
+    assert_eq!(d.expected_gc_confirmation_ns, t_whistle + 15 * S);
+    // Dedup: two announcements (plus their repeat copies) are enough; nobody else spoke.
+    let speakers: std::collections::BTreeSet<u8> = sim.sent.iter().map(|(p, _)| *p).collect();
+    assert_eq!(speakers, [2, 4].into());
+    assert_eq!(sim.sent.len(), 4);
+    // The GameController confirms 15 s later: the decision now comes from it.
+    sim.run_for(15 * S);
+    sim.set_state(State::Playing);
+    assert!(sim.all_in(GameState::Playing));
+    assert_eq!(source(&sim.decision_of(1)), DecisionSource::GameController);
+}
+
+#[test]
+fn a_single_robots_false_whistle_does_not_move_the_team() {
+    let mut sim = Sim::new(5, |_| {});
+    sim.set_state(State::Set);
+    sim.whistle(3, 0.99);
+    sim.run_for(3 * S);
+    assert!(sim.all_in(GameState::Set));
+    // A second robot far outside the 1 s window does not pair with it either.
+    sim.whistle(1, 0.99);
+    sim.run_for(S);
+    assert!(sim.all_in(GameState::Set));
+}
+
+#[test]
+fn weighted_whistle_vote_needs_enough_confidence_and_channels() {
+    let mut sim = Sim::new(5, |c| {
+        c.whistle.mode = WhistleMode::Weighted;
+        c.whistle.min_weight = 1.5;
+    });
+    sim.set_state(State::Set);
+    sim.whistle(1, 0.7);
+    sim.whistle(2, 0.7);
+    sim.run_for(300 * MS);
+    assert!(sim.all_in(GameState::Set), "1.4 < 1.5");
+    sim.whistle(3, 0.9);
+    sim.run_for(300 * MS);
+    assert!(sim.all_in(GameState::Playing));
+}
+
+#[test]
+fn whistles_are_ignored_outside_set_and_playing() {
+    for state in [
+        State::Initial,
+        State::Ready,
+        State::Standby,
+        State::Finished,
+    ] {
+        let mut sim = Sim::new(3, |_| {});
+        sim.set_state(state);
+        sim.whistle(1, 0.9);
+        sim.whistle(2, 0.9);
+        sim.run_for(500 * MS);
+        assert_eq!(sim.state_of(3) as u8, state.code(), "{state:?}");
+        assert!(sim.sent.is_empty(), "nothing worth announcing in {state:?}");
+    }
+}
+
+#[test]
+fn a_motion_in_set_penalty_rolls_back_a_whistle_triggered_playing() {
+    let mut sim = Sim::new(5, |_| {});
+    sim.set_state(State::Set);
+    sim.whistle(1, 0.9);
+    sim.whistle(2, 0.9);
+    sim.run_for(300 * MS);
+    assert!(sim.all_in(GameState::Playing));
+    sim.penalise(3, Penalty::IllegalMotionInSet);
+    sim.run_for(S);
+    assert!(sim.all_in(GameState::Set));
+    assert_eq!(source(&sim.decision_of(1)), DecisionSource::RolledBack);
+    // The real whistle comes later and still counts.
+    sim.run_for(2 * S);
+    sim.whistle(4, 0.9);
+    sim.whistle(5, 0.9);
+    sim.run_for(300 * MS);
+    assert_eq!(sim.state_of(1), GameState::Playing);
+}
+
+#[test]
+fn an_unconfirmed_whistle_is_withdrawn_after_the_gamecontroller_delay() {
+    let mut sim = Sim::new(3, |_| {});
+    sim.set_state(State::Set);
+    sim.whistle(1, 0.9);
+    sim.whistle(2, 0.9);
+    sim.run_for(300 * MS);
+    assert!(sim.all_in(GameState::Playing));
+    sim.run_for(14 * S);
+    assert!(sim.all_in(GameState::Playing));
+    sim.run_for(7 * S); // 15 s delay + 5 s grace passed, GameController still says SET
+    assert!(sim.all_in(GameState::Set));
+    assert_eq!(source(&sim.decision_of(3)), DecisionSource::RolledBack);
+}
+
+#[test]
+fn the_goal_whistle_in_playing_means_ready_with_the_kick_off_team_unknown() {
+    let mut sim = Sim::new(5, |_| {});
+    sim.set_state(State::Playing);
+    let t = sim.now - 200 * MS;
+    sim.whistle(5, 0.9);
+    sim.whistle(4, 0.9);
+    sim.run_for(300 * MS);
+    assert!(sim.all_in(GameState::Ready));
+    let d = sim.decision_of(1);
+    assert_eq!(d.kicking_team, 255);
+    assert_eq!(d.expected_gc_confirmation_ns, t + 15 * S);
+    // A whistle from a penalty shoot-out does not count.
+    let mut sim = Sim::new(5, |_| {});
+    sim.gc.game_phase = refsense_spl::GamePhase::PenaltyShootout;
+    sim.set_state(State::Playing);
+    sim.whistle(5, 0.9);
+    sim.whistle(4, 0.9);
+    sim.run_for(300 * MS);
+    assert!(sim.all_in(GameState::Playing));
+}
+
+#[test]
+fn the_ready_gesture_moves_the_first_mover_at_once_and_the_others_after_the_follow_delay() {
+    let mut sim = Sim::new(5, |_| {});
+    sim.set_state(State::Standby);
+    let t = sim.now - 300 * MS;
+    sim.gesture(2, Gesture::Ready, 0.9);
+    sim.run_for(200 * MS);
+    // Player 5 (highest active) is the sacrificial first mover.
+    assert_eq!(sim.robots[0].first_mover(), 5);
+    assert_eq!(sim.state_of(5), GameState::Ready);
+    assert_eq!(sim.state_of(2), GameState::Standby);
+    assert_eq!(sim.state_of(1), GameState::Standby);
+    sim.run_for(3 * S);
+    assert!(sim.all_in(GameState::Ready));
+    let d = sim.decision_of(1);
+    assert_eq!(d.since_ns, t);
+    assert_eq!(d.expected_gc_confirmation_ns, t + 45 * S);
+    assert_eq!(d.gc_state, GameState::Standby as u8);
+    // One robot announced, once plus two repeat copies.
+    assert_eq!(sim.sent.len(), 3);
+    // Champions Cup: the GameController goes STANDBY -> SET directly 45 s later.
+    sim.run_for(42 * S);
+    sim.set_state(State::Set);
+    assert!(sim.all_in(GameState::Set));
+    assert_eq!(source(&sim.decision_of(3)), DecisionSource::GameController);
+}
+
+#[test]
+fn challenge_shield_expects_ready_35_s_after_the_gesture() {
+    let mut sim = Sim::new(5, |c| c.competition = Competition::ChallengeShield);
+    sim.set_state(State::Standby);
+    let t = sim.now - 300 * MS;
+    sim.gesture(1, Gesture::Ready, 0.9);
+    sim.run_for(4 * S);
+    assert!(sim.all_in(GameState::Ready));
+    assert_eq!(sim.decision_of(4).expected_gc_confirmation_ns, t + 35 * S);
+}
+
+#[test]
+fn a_motion_in_standby_penalty_stops_the_followers_and_rolls_back_the_first_mover() {
+    let mut sim = Sim::new(5, |_| {});
+    sim.set_state(State::Standby);
+    sim.gesture(3, Gesture::Ready, 0.9);
+    sim.run_for(500 * MS);
+    assert_eq!(sim.state_of(5), GameState::Ready);
+    // The referee saw no gesture: every robot of the team is penalised.
+    for p in 1..=5 {
+        sim.penalise(p, Penalty::IllegalMotionInStandby);
+    }
+    sim.run_for(5 * S);
+    assert!(sim.all_in(GameState::Standby));
+    assert_eq!(source(&sim.decision_of(5)), DecisionSource::RolledBack);
+    // And the false signal is not believed again in this STANDBY.
+    for p in 1..=5 {
+        sim.penalise(p, Penalty::None);
+    }
+    sim.run_for(S);
+    sim.gesture(3, Gesture::Ready, 0.9);
+    sim.run_for(4 * S);
+    assert!(sim.all_in(GameState::Standby));
+}
+
+#[test]
+fn gestures_are_ignored_outside_standby() {
+    let mut sim = Sim::new(3, |_| {});
+    sim.set_state(State::Set);
+    sim.gesture(1, Gesture::Ready, 0.99);
+    sim.run_for(4 * S);
+    assert!(sim.all_in(GameState::Set));
+    assert!(sim.sent.is_empty());
+}
+
+#[test]
+fn a_kick_in_gesture_reveals_the_hidden_kicking_team() {
+    // Robot facing +y (left sideline at its back... looking at the referee on the +y side):
+    // "left" in its image points to -x, our own goal: we do NOT kick -> the opponent kicks.
+    let mut sim = Sim::new(3, |c| c.heading_rad = core::f32::consts::FRAC_PI_2);
+    sim.set_state(State::Playing);
+    sim.gc.set_play = SetPlay::KickIn;
+    sim.gc.kicking_team = 255;
+    sim.run_for(600 * MS);
+    sim.gesture(2, Gesture::KickInLeft, 0.9);
+    sim.run_for(300 * MS);
+    for p in 1..=3 {
+        let d = sim.decision_of(p);
+        assert_eq!(d.kicking_team, OPPONENT, "player {p}");
+        assert_eq!(d.set_play, SetPlay::KickIn.code());
+        assert_eq!(d.state, GameState::Playing as u8);
+    }
+    // The set play ends: back to what the GameController says.
+    sim.gc.set_play = SetPlay::None;
+    sim.run_for(600 * MS);
+    assert_eq!(sim.decision_of(1).kicking_team, 255);
+    assert_eq!(
+        team_comms::our_team_kicks(Gesture::KickInRight, core::f32::consts::FRAC_PI_2),
+        Some(true)
+    );
+    assert_eq!(team_comms::our_team_kicks(Gesture::KickInRight, 0.0), None);
+}
+
+#[test]
+fn the_budget_floor_is_never_crossed_and_no_message_exceeds_128_bytes() {
+    let mut sim = Sim::new(5, |c| c.budget.whistle_refractory_ms = 0);
+    sim.gc.teams[0].message_budget = 40;
+    sim.gc.secs_remaining = 0;
+    sim.gc.first_half = false;
+    sim.set_state(State::Set);
+    // Dozens of whistle bursts; the state is rolled back each time by a motion-in-set penalty.
+    for round in 0..30u8 {
+        sim.whistle(1 + round % 5, 0.9);
+        sim.whistle(1 + (round + 1) % 5, 0.9);
+        sim.run_for(400 * MS);
+        let p = 1 + round % 5;
+        sim.penalise(p, Penalty::IllegalMotionInSet);
+        sim.run_for(600 * MS);
+        sim.penalise(p, Penalty::None);
+        sim.run_for(600 * MS);
+    }
+    assert!(sim.sent.len() <= 40 - 12, "sent {}", sim.sent.len());
+    assert!(sim.gc.teams[0].message_budget >= 12 - 5);
+    for (_, bytes) in &sim.sent {
+        assert!(bytes.len() <= 128);
+        TeamMessage::parse(bytes).unwrap();
+    }
+}
+
+#[test]
+fn status_packets_go_out_at_one_per_second_and_are_valid() {
+    let mut sim = Sim::new(2, |_| {});
+    sim.run_for(10 * S);
+    let of_1 = sim.status.iter().filter(|(p, _)| *p == 1).count();
+    assert!((10..=11).contains(&of_1), "{of_1}");
+    let mut sim = Sim::new(1, |c| c.network.status_rate_hz = 2.0);
+    sim.run_for(10 * S);
+    let times: Vec<u64> = sim.status.iter().map(|(_, t)| *t).collect();
+    assert!(
+        times.windows(2).all(|w| w[1] - w[0] >= 500 * MS),
+        "never > 2/s"
+    );
+    let mut r = TeamComms::new(Config {
+        player_number: 3,
+        ..Config::default()
+    });
+    let out = r.process(
+        0,
+        Input::Control(&ControlPacket::new_game(24, 5, 7).encode()),
+    );
+    let s = StatusPacket::parse(&out.status.unwrap()).unwrap();
+    assert_eq!((s.player_number, s.team_number, s.fallen), (3, 24, false));
+}
+
+#[test]
+fn other_teams_packets_and_own_echoes_are_dropped_and_counted() {
+    let mut r = TeamComms::new(Config::default());
+    let out = r.process(
+        0,
+        Input::Control(&ControlPacket::new_game(3, 4, 5).encode()),
+    );
+    assert!(out.decision.is_none());
+    assert_eq!(r.stats.control_other_team, 1);
+    r.process(1, Input::Control(b"garbage"));
+    assert_eq!(r.stats.control_invalid, 1);
+    let mut m = TeamMessage::largest();
+    m.team_number = 24;
+    m.player_number = 1;
+    r.process(2, Input::Team(&m.encode().unwrap()));
+    assert_eq!(r.stats.team_own_echo, 1);
+    m.team_number = 7;
+    r.process(3, Input::Team(&m.encode().unwrap()));
+    assert_eq!(r.stats.team_other_team, 1);
+}
+
+#[test]
+fn the_team_agrees_despite_thirty_percent_loss() {
+    for seed in 1..=20u64 {
+        let mut sim = Sim::new(5, |_| {});
+        sim.rng = seed * 7919;
+        sim.loss_per_mille = 300;
+        sim.gc.state = State::Ready;
+        sim.run_for(2 * S);
+        sim.set_state(State::Set);
+        sim.whistle(1, 0.9);
+        sim.whistle(3, 0.9);
+        sim.whistle(4, 0.9);
+        sim.run_for(S);
+        let playing = (1..=5)
+            .filter(|&p| sim.state_of(p) == GameState::Playing)
+            .count();
+        if playing < 4 {
+            for r in &sim.robots {
+                eprintln!("{:?} {:?}", r.decision(), r.stats);
+            }
+            for (p, b) in &sim.sent {
+                eprintln!("sent by {p}: {:?}", TeamMessage::parse(b));
+            }
+        }
+        assert!(playing >= 4, "seed {seed}: only {playing} of 5");
+    }
+}
+
+#[test]
+fn same_inputs_give_the_same_decisions() {
+    let run = || {
+        let mut sim = Sim::new(5, |_| {});
+        sim.loss_per_mille = 300;
+        sim.set_state(State::Set);
+        sim.whistle(1, 0.9);
+        sim.whistle(2, 0.9);
+        sim.run_for(S);
+        (sim.decisions.clone(), sim.sent.clone())
+    };
+    assert_eq!(run(), run());
+}
+
+#[test]
+fn a_quick_confirmation_does_not_turn_the_kick_off_whistle_into_a_goal_whistle() {
+    let mut sim = Sim::new(5, |_| {});
+    sim.set_state(State::Set);
+    sim.whistle(1, 0.9);
+    sim.whistle(2, 0.9);
+    sim.run_for(50 * MS);
+    // The GameController confirms before the repeat copies are out.
+    sim.gc.state = State::Playing;
+    sim.send_gc();
+    sim.run_for(2 * S);
+    assert!(sim.all_in(GameState::Playing));
+    assert_eq!(source(&sim.decision_of(3)), DecisionSource::GameController);
+}
