@@ -14,7 +14,12 @@ pub fn bin_dir() -> PathBuf {
         .and_then(|d| d.parent())
         .expect("test binaries live in target/<profile>/deps")
         .to_path_buf();
-    for name in ["capture", "audio-feature", "supervisor"] {
+    for name in [
+        "capture",
+        "audio-feature",
+        "whistle-inference",
+        "supervisor",
+    ] {
         assert!(
             dir.join(name).is_file(),
             "{} missing: build the binaries first (`cargo build --workspace --bins`)",
@@ -33,7 +38,11 @@ pub fn unique_prefix(test: &str) -> String {
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.subsec_nanos());
-    let tag: String = test.chars().filter(char::is_ascii_alphanumeric).take(8).collect();
+    let tag: String = test
+        .chars()
+        .filter(char::is_ascii_alphanumeric)
+        .take(8)
+        .collect();
     format!("rst{tag}{}x{nanos}_", std::process::id())
 }
 

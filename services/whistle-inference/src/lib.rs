@@ -1,0 +1,121 @@
+//! Whistle inference: feature frames -> CKCNN probability per channel (tract) -> channel fusion
+//! -> debounce -> `WhistleEvent`. The live service (`main.rs`), `detect` and `eval` all run the
+//! same [`Detector`]; offline input goes through the same `refsense_dsp::FeatureStream` as the
+//! live `audio-feature` service.
+
+pub mod detector;
+pub mod eval;
+pub mod manifest;
+pub mod model;
+pub mod offline;
+
+use std::path::{Path, PathBuf};
+
+pub use detector::{Config, Debouncer, FrameRef, Fused, Health};
+pub use model::WhistleModel;
+use refsense_msgs::WhistleEvent;
+
+/// The shipped model, resolved in the source tree so a fresh clone's demo finds it.
+pub const DEFAULT_MODEL: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../models/whistle/whistle-ckcnn-small.onnx"
+);
+/// The paper-reference model (benchmarks, eval comparisons).
+pub const REFERENCE_MODEL: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../models/whistle/whistle-ckcnn-reference.onnx"
+);
+/// Models directory (manifest, labels, reference vectors).
+pub const MODELS_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/whistle");
+
+/// Decision settings for a model: defaults, overridden by the model's MANIFEST.toml entry.
+/// Returns the config and a description of where threshold/debounce came from.
+pub fn config_for(model: &Path) -> anyhow::Result<(Config, String)> {
+    let mut cfg = Config::default();
+    let Some(path) = manifest::Manifest::beside(model) else {
+        return Ok((
+            cfg,
+            "built-in defaults (no MANIFEST.toml beside the model)".into(),
+        ));
+    };
+    let m = manifest::Manifest::read(&path)?;
+    let Some((name, e)) = m.entry_for(model) else {
+        return Ok((
+            cfg,
+            format!(
+                "built-in defaults ({} has no entry for the model)",
+                path.display()
+            ),
+        ));
+    };
+    if let Some(t) = e.threshold {
+        cfg.threshold = t;
+    }
+    if let Some(k) = e.debounce_frames {
+        cfg.debounce_frames = k;
+    }
+    Ok((cfg, format!("{} [models.{name}]", path.display())))
+}
+
+/// Result of one frame.
+#[derive(Debug, Clone, Copy)]
+pub struct Step {
+    pub fused: Fused,
+    /// An event the frame closed.
+    pub event: Option<WhistleEvent>,
+}
+
+/// Model + fusion + debounce.
+#[derive(Debug)]
+pub struct Detector {
+    pub model: WhistleModel,
+    pub config: Config,
+    debouncer: Debouncer,
+    probs: Vec<f32>,
+}
+
+impl Detector {
+    pub fn new(model: WhistleModel, config: Config) -> Detector {
+        Detector {
+            debouncer: Debouncer::new(&config),
+            model,
+            config,
+            probs: Vec::with_capacity(detector::MAX_CHANNELS),
+        }
+    }
+
+    /// Loads `model` with its manifest settings.
+    pub fn load(model: impl AsRef<Path>) -> anyhow::Result<Detector> {
+        let (config, _) = config_for(model.as_ref())?;
+        Ok(Detector::new(WhistleModel::load(model)?, config))
+    }
+
+    /// Runs the model on every channel of the frame (one batched call), fuses and debounces.
+    pub fn process(&mut self, frame: &FrameRef) -> anyhow::Result<Step> {
+        let n = frame.channels();
+        self.model.infer(&frame.features[..n], &mut self.probs)?;
+        let fused = detector::fuse(&self.config, frame, &self.probs);
+        let event = self.debouncer.step(&fused);
+        Ok(Step { fused, event })
+    }
+
+    /// Per-channel probabilities of the last frame.
+    pub fn channel_probabilities(&self) -> &[f32] {
+        &self.probs
+    }
+
+    /// Closes an open event at the end of the input.
+    pub fn finish(&mut self) -> Option<WhistleEvent> {
+        self.debouncer.finish()
+    }
+
+    /// Forgets debounce state (next file / stream).
+    pub fn reset(&mut self) {
+        self.debouncer.reset();
+    }
+}
+
+/// `--model` or the compiled-in default.
+pub fn model_path(arg: Option<PathBuf>) -> PathBuf {
+    arg.unwrap_or_else(|| PathBuf::from(DEFAULT_MODEL))
+}

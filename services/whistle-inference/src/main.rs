@@ -1,0 +1,233 @@
+//! `whistle-inference`: `refsense/audio/spectrum` -> `refsense/whistle/event`; `detect`, the
+//! same detector run offline on WAV files; `eval`, its metrics on labelled recordings.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{Args as ClapArgs, Parser, Subcommand};
+use refsense_msgs::{Header, Spectrum, Stage, WhistleEvent, monotonic_ns};
+use refsense_transport::{Transport, Waiter};
+
+use whistle_inference::{Detector, FrameRef, WhistleModel, config_for, eval, offline};
+
+#[derive(Debug, Parser)]
+#[command(version, about = "Referee whistle detection (CKCNN on tract)")]
+struct Args {
+    #[command(flatten)]
+    decision: Decision,
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+/// Model and decision settings; threshold and debounce default to the model's MANIFEST.toml.
+#[derive(Debug, ClapArgs)]
+struct Decision {
+    /// ONNX model: input `spectrum` f32 [N, 513], output `probability` f32 [N, 1].
+    #[arg(long, global = true, default_value = whistle_inference::DEFAULT_MODEL)]
+    model: PathBuf,
+    /// Per-channel frame probability at which a channel votes (default: manifest).
+    #[arg(long, global = true)]
+    threshold: Option<f32>,
+    /// Consecutive positive fused frames before a whistle counts (default: manifest).
+    #[arg(long, global = true)]
+    debounce_frames: Option<u32>,
+    /// Negative frames an open whistle survives.
+    #[arg(long, global = true)]
+    hangover_frames: Option<u32>,
+    /// No new whistle within this many seconds after one ended.
+    #[arg(long, global = true)]
+    refractory_s: Option<f64>,
+    /// A whistle is reported at the latest after this many seconds.
+    #[arg(long, global = true)]
+    max_event_s: Option<f64>,
+    /// Channels quieter than this (dBFS RMS) are silent and left out.
+    #[arg(long, global = true)]
+    min_level_dbfs: Option<f32>,
+    /// Channels with more clipped samples than this fraction are left out.
+    #[arg(long, global = true)]
+    max_clip_fraction: Option<f32>,
+    /// Fraction of the healthy channels that must vote.
+    #[arg(long, global = true)]
+    min_vote_fraction: Option<f32>,
+}
+
+impl Decision {
+    fn detector(&self) -> anyhow::Result<Detector> {
+        let (mut c, source) = config_for(&self.model)?;
+        let set = |dst: &mut f32, v: Option<f32>| {
+            if let Some(v) = v {
+                *dst = v;
+            }
+        };
+        set(&mut c.threshold, self.threshold);
+        set(&mut c.min_level_dbfs, self.min_level_dbfs);
+        set(&mut c.max_clip_fraction, self.max_clip_fraction);
+        set(&mut c.min_vote_fraction, self.min_vote_fraction);
+        c.debounce_frames = self.debounce_frames.unwrap_or(c.debounce_frames);
+        c.hangover_frames = self.hangover_frames.unwrap_or(c.hangover_frames);
+        c.refractory_s = self.refractory_s.unwrap_or(c.refractory_s);
+        c.max_event_s = self.max_event_s.unwrap_or(c.max_event_s);
+        let model = WhistleModel::load(&self.model)?;
+        tracing::info!(model = %self.model.display(), settings = %source, config = ?c, "model loaded");
+        Ok(Detector::new(model, c))
+    }
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the service (the default).
+    Run,
+    /// Detect whistles in WAV files: one JSON line per file.
+    Detect {
+        files: Vec<PathBuf>,
+        /// Add peak frequency and channels to every event.
+        #[arg(long)]
+        verbose: bool,
+    },
+    /// Clip- and frame-level metrics on labelled recordings (one JSON object).
+    Eval {
+        #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/whistle/labels/runswift2015.csv"))]
+        labels: PathBuf,
+        /// CSV with columns file,split (the subset column); none: all labelled clips.
+        #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/whistle/labels/split.csv"))]
+        split: PathBuf,
+        /// Which split to evaluate ("" = every clip).
+        #[arg(long, default_value = "val")]
+        subset: String,
+        #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/whistle/runswift2015-robot-triggered"))]
+        data: PathBuf,
+    },
+}
+
+fn main() -> ExitCode {
+    refsense_transport::init_logging("whistle-inference");
+    let args = Args::parse();
+    let result = match args.command.unwrap_or(Command::Run) {
+        Command::Run => run(&args.decision),
+        Command::Detect { files, verbose } => detect(&args.decision, &files, verbose),
+        Command::Eval {
+            labels,
+            split,
+            subset,
+            data,
+        } => run_eval(&args.decision, &labels, &split, &subset, &data),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("whistle-inference: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(decision: &Decision) -> anyhow::Result<ExitCode> {
+    let mut det = decision.detector()?;
+    det.model.warm_up(4)?;
+    let transport = Transport::new("whistle-inference")?;
+    let spectra = transport.subscriber::<Spectrum>()?;
+    let mut events = transport.publisher::<WhistleEvent>()?;
+    // The last spectrum's header and receive time: an event still open when the stream stops is
+    // closed after `IDLE` and carries that header.
+    let mut last: Option<(Header, u64)> = None;
+    const IDLE: Duration = Duration::from_millis(300);
+    let mut publish = |event: WhistleEvent, header: &Header, received_ns: u64| {
+        tracing::info!(
+            start_ns = event.start_ns,
+            duration_ms = (event.end_ns - event.start_ns) / 1_000_000,
+            confidence = event.confidence,
+            channels = event.channel_mask,
+            peak_hz = event.peak_frequency_hz,
+            "whistle"
+        );
+        events.publish(
+            Header::derived_from(header),
+            Stage::WhistleInference,
+            received_ns,
+            |e| *e = event,
+        )
+    };
+    Waiter::new()?.run(&[&spectra], Some(Duration::from_millis(100)), || {
+        let mut got = false;
+        while let Some(sample) = spectra.receive() {
+            got = true;
+            let received_ns = monotonic_ns();
+            let header = *sample.user_header();
+            let s = sample.payload();
+            if s.channels == 0 {
+                continue;
+            }
+            let step = det.process(&FrameRef::from_spectrum(s))?;
+            if let Some(e) = step.event {
+                publish(e, &header, received_ns)?;
+            }
+            last = Some((header, received_ns));
+        }
+        if !got
+            && let Some((header, at)) = last
+            && monotonic_ns().saturating_sub(at) > IDLE.as_nanos() as u64
+        {
+            if let Some(e) = det.finish() {
+                publish(e, &header, monotonic_ns())?;
+            }
+            last = None;
+        }
+        anyhow::Ok(core::ops::ControlFlow::Continue(()))
+    })?;
+    tracing::info!(
+        events = events.published(),
+        spectra_received = spectra.received(),
+        spectra_lost = spectra.lost(),
+        "whistle-inference stopped"
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn detect(decision: &Decision, files: &[PathBuf], verbose: bool) -> anyhow::Result<ExitCode> {
+    if files.is_empty() {
+        anyhow::bail!("detect: no files given");
+    }
+    let mut det = decision.detector()?;
+    let mut failed = false;
+    for file in files {
+        match offline::detect_file(&mut det, file, verbose) {
+            Ok(r) => println!("{}", serde_json::to_string(&r)?),
+            Err(e) => {
+                eprintln!("whistle-inference: {e:#}");
+                failed = true;
+            }
+        }
+    }
+    Ok(if failed {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+fn run_eval(
+    decision: &Decision,
+    labels: &std::path::Path,
+    split: &std::path::Path,
+    subset: &str,
+    data: &std::path::Path,
+) -> anyhow::Result<ExitCode> {
+    if !data.is_dir() {
+        eprintln!(
+            "whistle-inference eval: skipped: data directory {} not found",
+            data.display()
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    let split = split.is_file().then_some(split);
+    let labels = eval::read_labels(labels, split)?;
+    let mut det = decision.detector()?;
+    let rep = eval::evaluate(&mut det, &labels, data, subset)?;
+    println!("{}", serde_json::to_string_pretty(&rep)?);
+    Ok(if rep.failed.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
