@@ -20,12 +20,44 @@ import features as FE
 DEFAULT_BIN = "/root/.cache/refsense-target/debug/audio-feature"
 
 
+def check_synth(binary, n):
+    """Synthetic clips are generated at 48 kHz and featurised by features.py during `train.py build`.
+    Re-generate the first n (seed-determined) clips, write them as float WAVs, run the Rust extractor
+    and compare with the CACHED training arrays ($WHISTLE_CACHE/synth_train.npz) within 1e-4."""
+    import soundfile as sf
+
+    import data as D
+    import synth as S
+    from train import CACHE, SEED_SYNTH_TRAIN
+
+    z = np.load(os.path.join(CACHE, "synth_train.npz"))
+    assets = S.Assets.load(D.TUX, D.SPEECH, D.nao_noise_segments(D.load_labels()))
+    good = True
+    for i in range(n):
+        x, _, _ = S.make_clip(SEED_SYNTH_TRAIN, i, assets)
+        with tempfile.TemporaryDirectory() as d:
+            w, out = os.path.join(d, "s.wav"), os.path.join(d, "s.f32")
+            sf.write(w, x.astype(np.float32), FE.SAMPLE_RATE, subtype="FLOAT")
+            subprocess.run([binary, "extract", w, "--out", out], check=True, capture_output=True)
+            rust = np.fromfile(out, dtype="<f4").reshape(-1, FE.BINS)
+        cached = z["X"][z["G"] == i]
+        err = float(np.abs(cached - rust).max()) if len(cached) == len(rust) else float("inf")
+        g = err < 1e-4
+        good &= g
+        print(f"synth_train clip {i}: frames cached={len(cached)} rust={len(rust)} max|diff|={err:.2e} {'OK' if g else 'MISMATCH'}")
+    return good
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", default=DEFAULT_BIN)
-    ap.add_argument("wavs", nargs="+")
+    ap.add_argument("--synth", type=int, default=0,
+                    help="also check the first N synthetic TRAIN clips: cached training arrays vs Rust")
+    ap.add_argument("wavs", nargs="*")
     a = ap.parse_args()
     ok = True
+    if a.synth:
+        ok &= check_synth(a.bin, a.synth)
     for w in a.wavs:
         with tempfile.TemporaryDirectory() as d:
             out = os.path.join(d, "x.f32")

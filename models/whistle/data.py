@@ -44,8 +44,22 @@ def load_labels():
 
 
 def load_real_audio(rel: str) -> np.ndarray:
+    """Channel 0 resampled to 48 kHz with scipy (only for synthetic noise beds; features of
+    real clips come from the Rust code, `real_features`)."""
     x, sr = FE.read_wav(os.path.join(RUNSWIFT, rel))
     return FE.resample_to_48k(x[:, 0], sr)
+
+
+def load_real_native(rel: str):
+    """Channel 0 at the clip's own sample rate, and that rate."""
+    x, sr = FE.read_wav(os.path.join(RUNSWIFT, rel))
+    return x[:, 0], sr
+
+
+def real_features(rel: str) -> np.ndarray:
+    """Features of a real clip (channel 0) from the Rust `audio-feature extract`: f32 [n, 513]."""
+    import rustfe
+    return np.ascontiguousarray(rustfe.extract(os.path.join(RUNSWIFT, rel))[:, 0, :])
 
 
 def frame_targets(ivs, ign, n_frames, offset_s=0.0):
@@ -82,8 +96,11 @@ def nao_noise_segments(rows):
     return segs
 
 
-def augment_real(rng, x, assets):
-    """Real clip + random time shift + mixed-in synthetic/real interference."""
+def augment_real(rng, x, assets, sr=S.SR):
+    """Real clip + random time shift + mixed-in synthetic/real interference.
+
+    Works at the clip's own rate `sr` (interferers are generated at 48 kHz and mixed in
+    sample by sample; at 48128 Hz that is a 0.27 % pitch shift of the interferer)."""
     shift = int(rng.integers(0, FE.HOP))
     y = x[shift:].copy()
     n = len(y)
@@ -114,7 +131,7 @@ def augment_real(rng, x, assets):
         y = y + s * rms * 10 ** (rng.uniform(-20, 0) / 20)
     g = rng.uniform(0.3, 1.5)
     y = np.clip(y * g, -1, 1)
-    return y, shift / S.SR
+    return y, shift / sr
 
 
 def build_real(rows, split: str, n_aug: int, assets, seed: int):
@@ -122,13 +139,16 @@ def build_real(rows, split: str, n_aug: int, assets, seed: int):
     for ci, (f, r) in enumerate(sorted(rows.items())):
         if r.get("split") != split:
             continue
-        x = load_real_audio(f)
-        variants = [(x, 0.0)]
+        import rustfe
+        x, sr = load_real_native(f)
+        variants = [(None, 0.0)]
         rng = np.random.default_rng([seed, ci])
         for _ in range(n_aug):
-            variants.append(augment_real(rng, x, assets))
+            variants.append(augment_real(rng, x, assets, sr))
         for v, off in variants:
-            feats = FE.normalise_db(FE.db_spectrum(v)).astype(np.float32)
+            # Rust feature code (same as the robot): original file, or the augmented variant
+            # written as a float WAV at the clip's own rate
+            feats = real_features(f) if v is None else np.ascontiguousarray(rustfe.extract_array(v, sr)[:, 0, :])
             y, w, m = frame_targets(r["iv"], r["ign"], len(feats), off)
             X.append(feats); Y.append(y); W.append(w); M.append(m); G.append(np.full(len(feats), ci))
     return (np.concatenate(X), np.concatenate(Y), np.concatenate(W), np.concatenate(M), np.concatenate(G))
@@ -144,3 +164,14 @@ def build_synth(n_clips: int, seed: int, assets):
             w[(y > 0) & (meta["frame_snr_db"] < MIN_WHISTLE_SNR_DB)] = 0
         X.append(feats); Y.append(y); W.append(w); G.append(np.full(len(feats), i))
     return np.concatenate(X), np.concatenate(Y), np.concatenate(W), np.concatenate(G)
+
+
+def calibration_clips(rows):
+    """Fixed calibration subset of the REAL TRAIN clips (threshold + debounce are chosen on it;
+    the v3 fine-tuning does not train on it): per label, every 3rd train clip in file order
+    -> 22 whistle, 4 gear_only, 2 none."""
+    out = set()
+    for lab in ("whistle", "gear_only", "none"):
+        fs = sorted(f for f, r in rows.items() if r.get("split") == "train" and r["label"] == lab)
+        out.update(fs[0::3])
+    return out

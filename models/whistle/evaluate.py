@@ -40,7 +40,12 @@ DEMO = os.path.join(HERE, "..", "..", "..", "shared", "data", "whistle", "naodev
 
 def load_model(name, path=None):
     ck = torch.load(path or os.path.join(CACHE, f"{name}.pt"), weights_only=False)
-    m = M.BUILDERS[name]()
+    cfg = ck.get("config") or {}
+    if "channels" in cfg:  # rebuild exactly what was trained (older checkpoints: tanh head)
+        m = M.CKCNN(cfg["channels"], cfg["ksizes"], cfg["pools"], crop=tuple(cfg["crop"]),
+                    head_act=cfg.get("head_act", "tanh"))
+    else:
+        m = M.BUILDERS[name]()
     m.load_state_dict(ck["state"])
     m.eval()
     return m, ck
@@ -88,7 +93,7 @@ def real_clip_probs(model, rows, split):
     for f, r in sorted(rows.items()):
         if r.get("split") != split:
             continue
-        X = FE.normalise_db(FE.db_spectrum(D.load_real_audio(f))).astype(np.float32)
+        X = D.real_features(f)  # Rust `audio-feature extract` (same code as the robot)
         out[f] = (X, predict(model, X))
     return out
 
@@ -104,7 +109,7 @@ def prf(tp, fp, fn, tn=None):
     return d
 
 
-def real_metrics(probs, rows, t):
+def real_metrics(probs, rows, t, k=K_DEBOUNCE):
     tp = fp = fn = tn = 0
     ftp = ffp = ffn = ftn = 0
     gear_trig, none_trig, pre_fa, missed, fa_clips, loc_tp = [], [], 0, [], [], 0
@@ -113,7 +118,7 @@ def real_metrics(probs, rows, t):
         r = rows[f]
         if r["label"] == "unclear":
             continue
-        ce = clip_eval(p, r, t)
+        ce = clip_eval(p, r, t, k)
         per_clip[f] = {"label": r["label"], "max_p": round(float(p.max()), 4), **ce}
         is_w = r["label"] == "whistle"
         if is_w and ce["positive"]:
@@ -191,15 +196,44 @@ def choose_threshold(p_sv, v, train_probs, rows):
     return best["t"], cands
 
 
-def demo_check(model, t):
+CAL_GRID = [round(0.3 + 0.05 * i, 2) for i in range(14)] + [0.97, 0.98, 0.99]
+CAL_K = [2, 3, 4, 5]
+
+
+def calibrate(cal_probs, rows):
+    """Threshold + debounce from the CALIBRATION subset of the real TRAIN clips (data.calibration_clips).
+
+    Feasible (t, K): no trigger on any gear_only/none calibration clip and no trigger outside the
+    labelled whistle/ignore spans of the calibration whistle clips. Among feasible pairs take the
+    highest calibration clip F1; ties -> K = 3 if possible (else the smallest K), then the median
+    of the tied thresholds (margin on both sides)."""
+    cands = []
+    for k in CAL_K:
+        for t in CAL_GRID:
+            rm = real_metrics(cal_probs, rows, t, k)
+            fa = (len(rm["gear_only_clips_triggered"]) + len(rm["none_clips_triggered"])
+                  + rm["whistle_clips_with_false_alarm_outside_interval"])
+            cands.append({"t": t, "k": k, "cal_f1": rm["clip"]["f1"], "cal_recall": rm["clip"]["recall"],
+                          "cal_false_alarms": fa})
+    ok = [c for c in cands if c["cal_false_alarms"] == 0] or cands
+    best_f1 = max(c["cal_f1"] for c in ok)
+    tied = [c for c in ok if c["cal_f1"] == best_f1]
+    ks = sorted({c["k"] for c in tied})
+    k = 3 if 3 in ks else ks[0]
+    ts = sorted(c["t"] for c in tied if c["k"] == k)
+    return ts[(len(ts) - 1) // 2], k, cands
+
+
+def demo_check(model, t, k=K_DEBOUNCE):
     if not os.path.exists(DEMO):
         return None
-    x, sr = FE.read_wav(DEMO)
+    import rustfe
+    F = rustfe.extract(DEMO)  # Rust features (44.1 kHz -> rubato -> 48 kHz)
     res = []
-    for ch in range(x.shape[1]):
-        X = FE.features(x[:, ch], sr)
+    for ch in range(F.shape[1]):
+        X = np.ascontiguousarray(F[:, ch, :])
         p = predict(model, X)
-        trig = runs(p >= t, K_DEBOUNCE)
+        trig = runs(p >= t, k)
         res.append({"channel": ch, "max_p": round(float(p.max()), 4),
                     "triggers_s": [[round(a * FE.HOP / FE.SAMPLE_RATE, 3), round(((b - 1) * FE.HOP + FE.WINDOW) / FE.SAMPLE_RATE, 3)]
                                    for a, b in trig]})
@@ -216,7 +250,8 @@ def main():
     rows = D.load_labels()
     v = np.load(os.path.join(CACHE, "synth_val.npz"))
     import macs as MC
-    result = {"debounce_frames": K_DEBOUNCE, "threshold_grid": GRID, "command": " ".join(["python"] + sys.argv),
+    result = {"feature_code": "real clips: Rust audio-feature extract (rustfe.py); synthetic: features.py (48 kHz, == Rust within 1e-4)",
+              "calibration_clips": sorted(D.calibration_clips(rows)), "threshold_grid": GRID, "command": " ".join(["python"] + sys.argv),
               "labels": {}, "models": {}}
     for split in ("train", "val", "excluded"):
         cnt = {}
@@ -230,23 +265,30 @@ def main():
         sizes[n] = {"frames": int(len(z["Y"])), "positive_frames": int(z["Y"].sum()),
                     "clips": int(len(np.unique(z["G"])))}
     result["dataset_sizes"] = sizes
+    cal = D.calibration_clips(rows)
     for name in a.models:
         model, ck = load_model(name)
         p_sv = predict(model, v["X"])
         train_probs = real_clip_probs(model, rows, "train")
-        t, cands = choose_threshold(p_sv, v, train_probs, rows)
+        cal_probs = {f: pr for f, pr in train_probs.items() if f in cal}
+        t, k, cands = calibrate(cal_probs, rows)
+        t_old, cands_old = choose_threshold(p_sv, v, train_probs, rows)
         val_probs = real_clip_probs(model, rows, "val")
-        rm = real_metrics(val_probs, rows, t)
-        rt = real_metrics(train_probs, rows, t)
+        rm = real_metrics(val_probs, rows, t, k)
+        rt = real_metrics(train_probs, rows, t, k)
+        rc = real_metrics(cal_probs, rows, t, k)
         sm = synth_metrics(p_sv, v, t)
         result["models"][name] = {
-            **MC.summary(name, model), "threshold": t, "threshold_candidates": cands,
-            "real_val": rm, "real_train_at_threshold": {k: rt[k] for k in ("clip", "frame")},
-            "synthetic_val": sm, "naodevils_demo": demo_check(model, t),
-            "training": {k: ck[k] for k in ("seed", "epochs", "lr", "batch", "frames_per_epoch")},
+            **MC.summary(name, model), "threshold": t, "debounce_frames": k, "calibration_candidates": cands,
+            "real_val": rm, "real_train_at_threshold": {q: rt[q] for q in ("clip", "frame")},
+            "real_calibration_at_threshold": {q: rc[q] for q in ("clip", "frame")},
+            "old_rule": {"threshold": t_old, "debounce_frames": K_DEBOUNCE, "candidates": cands_old,
+                         "real_val_clip": real_metrics(val_probs, rows, t_old)["clip"]},
+            "synthetic_val": sm, "naodevils_demo": demo_check(model, t, k),
+            "training": {q: ck.get(q) for q in ("seed", "epochs", "lr", "batch", "frames_per_epoch", "init", "v3")},
             "training_log": ck["log"],
         }
-        print(name, "t", t, json.dumps(rm["clip"]), json.dumps(rm["frame"]), "gear", rm["gear_only_clips_triggered"],
+        print(name, "t", t, "k", k, json.dumps(rm["clip"]), json.dumps(rm["frame"]), "gear", rm["gear_only_clips_triggered"],
               "none", rm["none_clips_triggered"], flush=True)
     prev = os.path.join(a.out, "metrics.json")
     if a.merge and os.path.exists(prev):
@@ -264,17 +306,18 @@ def write_md(res, path):
     L = ["# Whistle model metrics", "",
          f"Produced by `{res['command']}` (run in `models/whistle/`, after `python train.py build` and "
          "`python train.py fit --model ...`; see README).", "",
-         f"Decision rule: frame probability >= threshold (per model, below); a clip / stream segment is a whistle "
-         f"when >= {res['debounce_frames']} consecutive frames are above threshold ({res['debounce_frames']} hops = "
-         f"{res['debounce_frames'] * 512 / 48:.0f} ms).", "",
+         "Features: " + res["feature_code"] + ".", "",
+         "Decision rule: frame probability >= threshold and a clip / stream segment is a whistle when >= debounce "
+         "consecutive frames are above threshold (threshold and debounce per model, below; one hop = 10.7 ms). Both are "
+         "chosen on the calibration subset of the real TRAIN clips (`data.calibration_clips`), never on val clips.", "",
          "## Real held-apart validation clips (runswift2015, `labels/split.csv` = val)", "",
          f"Labels (val): {res['labels']['val']}; train: {res['labels']['train']}; excluded (unclear): "
          f"{res['labels']['excluded']}. gear_only and none count as negatives.", "",
-         "| model | params (trainable) | MACs/frame | threshold | clip acc | clip P | clip R | clip F1 | gear_only triggered | none triggered | frame P | frame R | frame acc |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "| model | params (trainable) | MACs/frame | threshold | debounce | clip acc | clip P | clip R | clip F1 | gear_only triggered | none triggered | frame P | frame R | frame acc |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for n, m in res["models"].items():
         c, f = m["real_val"]["clip"], m["real_val"]["frame"]
-        L.append(f"| {n} | {m['params_trainable']:,} | {m['macs_per_frame']:,} | {m['threshold']} | {c['accuracy']:.4f} | "
+        L.append(f"| {n} | {m['params_trainable']:,} | {m['macs_per_frame']:,} | {m['threshold']} | {m['debounce_frames']} | {c['accuracy']:.4f} | "
                  f"{c['precision']:.4f} | {c['recall']:.4f} | {c['f1']:.4f} | {len(m['real_val']['gear_only_clips_triggered'])} of "
                  f"{res['labels']['val'].get('gear_only', 0)} | {len(m['real_val']['none_clips_triggered'])} of "
                  f"{res['labels']['val'].get('none', 0)} | {f['precision']:.4f} | {f['recall']:.4f} | {f['accuracy']:.4f} |")
@@ -297,11 +340,23 @@ def write_md(res, path):
     L += ["", "## NaoDevils Demo.wav (4 channels, real whistle 0.23-0.42 s; not used in training)", ""]
     for n, m in res["models"].items():
         L.append(f"- {n}: " + "; ".join(f"ch{d['channel']} max p {d['max_p']}, triggers {d['triggers_s']}" for d in (m["naodevils_demo"] or [])))
-    L += ["", "## Threshold choice", "",
-          "Smallest grid value with synthetic-val frame precision >= 0.98 and zero debounced false alarms on the real "
-          "TRAIN clips (no real validation clip is used). Candidates:", ""]
+    L += ["", "## Threshold and debounce choice (calibration subset of the real TRAIN clips)", "",
+          f"Calibration clips ({len(res['calibration_clips'])}; per label every 3rd train clip in file order; the v3 small "
+          "model was not fine-tuned on them, its v2 initialisation and the reference were trained on them): "
+          "feasible (t, K) = no trigger on gear_only/none calibration clips and none outside the labelled spans of "
+          "calibration whistle clips; take the highest calibration clip F1, ties -> K = 3, then the median tied threshold.", ""]
     for n, m in res["models"].items():
-        L.append(f"- {n}: " + ", ".join(f"{c['t']}: P_syn {c['synth_precision']}, FA_train {c['train_false_alarms']}" for c in m["threshold_candidates"]))
+        c = m["real_calibration_at_threshold"]["clip"]
+        feas = [x for x in m["calibration_candidates"] if x["cal_false_alarms"] == 0]
+        L.append(f"- {n}: chosen t = {m['threshold']}, K = {m['debounce_frames']} (calibration clip P {c['precision']} "
+                 f"R {c['recall']} F1 {c['f1']}); feasible (t,K) with their calibration F1: "
+                 + ", ".join(f"({x['t']},{x['k']}) {x['cal_f1']}" for x in feas if x["k"] == m["debounce_frames"]))
+    L += ["", "For comparison, the previous rule (smallest t with synthetic-val frame precision >= 0.98 and no false "
+          "alarm on all real train clips, K = 3):", ""]
+    for n, m in res["models"].items():
+        o = m["old_rule"]
+        L.append(f"- {n}: t = {o['threshold']}, K = 3 -> real val clip P {o['real_val_clip']['precision']} "
+                 f"R {o['real_val_clip']['recall']} F1 {o['real_val_clip']['f1']}")
     L += ["", "## Comparison with the source paper", "",
           "The paper reports 98.02 % accuracy, 79.36 % precision, 90.35 % recall per frame on its own NaoDevils-based "
           "test set (147,440 frames, ~10:1 negatives). Our frame numbers above are on different data (83 real "
@@ -311,14 +366,16 @@ def write_md(res, path):
     L += ["", "## Dataset sizes", "", "| set | clips | frames | positive frames |", "|---|---|---|---|"]
     for k, s in res["dataset_sizes"].items():
         L.append(f"| {k} | {s['clips']} | {s['frames']} | {s['positive_frames']} |")
-    L += ["", "real_train = the 83 train-split real clips x (original + 4 augmented variants). Training uses synth_train + "
+    L += ["", "real_train = the 83 train-split real clips x (original + 4 augmented variants), features from the Rust `audio-feature extract`; the v3 small model trains on the 55 non-calibration clips of it. Training uses synth_train + "
           "real_train frames with weight > 0 (edge and ignore frames dropped).", "",
           "## Training", ""]
     for n, m in res["models"].items():
         tr = m["training"]
         last = m["training_log"][-1]
         L.append(f"- {n}: seed {tr['seed']}, {tr['epochs']} epochs x {tr['frames_per_epoch']} frames, batch {tr['batch']}, "
-                 f"max lr {tr['lr']}; final train loss {last['train_loss']:.4f}, {last['elapsed_s']:.0f} s on 1 thread.")
+                 f"max lr {tr['lr']}; final train loss {last['train_loss']:.4f}, {last['elapsed_s']:.0f} s on 1 thread"
+                 + (f"; warm start from {os.path.basename(tr['init'])}" if tr.get("init") else "")
+                 + ("; calibration clips excluded, hard-negative weighted sampling" if tr.get("v3") else "") + ".")
     open(path, "w").write("\n".join(L) + "\n")
 
 

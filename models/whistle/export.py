@@ -31,8 +31,14 @@ from evaluate import load_model
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def reference_frames(rows, n_pos=8, n_neg=8, seed=11):
-    """Deterministic mix of whistle and non-whistle frames from real VAL clips."""
+def reference_frames(rows, n_pos=8, n_neg=8, seed=11, prob=None):
+    """Deterministic mix of whistle and non-whistle frames from real VAL clips (Rust features).
+
+    If `prob` (frames -> probabilities) is given, each clip's frame is drawn from the candidates whose
+    output lies inside the model's output range [lo, hi] (lo/hi = min/max output over all frames of the
+    chosen clips) with 2 % of the range cut off at both ends - not in a flat, saturated region (sigmoid
+    tails, or the reference's tanh-head ceiling at 0.723), so the 1e-5 tract test is sensitive; if a
+    clip has none, its candidate closest to the middle of the range is taken."""
     rng = np.random.default_rng(seed)
     val = sorted(f for f, r in rows.items() if r["split"] == "val")
     wh = [f for f in val if rows[f]["label"] == "whistle"]
@@ -41,10 +47,14 @@ def reference_frames(rows, n_pos=8, n_neg=8, seed=11):
     neg_files = [neg[i] for i in rng.choice(len(neg), n_neg // 2, replace=False)]
     pre_files = [wh[i] for i in rng.choice(len(wh), n_neg - n_neg // 2, replace=False)]
     frames, meta = [], []
+    if prob is not None:
+        allp = np.concatenate([prob(D.real_features(f)) for f in pos_files + neg_files + pre_files])
+        lo, hi = float(allp.min()), float(allp.max())
+        a, b = lo + 0.02 * (hi - lo), hi - 0.02 * (hi - lo)
     for kind, files in (("whistle", pos_files), ("negative_clip", neg_files), ("pre_whistle", pre_files)):
         for f in files:
             r = rows[f]
-            X = FE.normalise_db(FE.db_spectrum(D.load_real_audio(f))).astype(np.float32)
+            X = D.real_features(f)
             y, w, m = D.frame_targets(r["iv"], r["ign"], len(X))
             if kind == "whistle":
                 cand = np.flatnonzero((y > 0) & (w > 0))
@@ -53,14 +63,19 @@ def reference_frames(rows, n_pos=8, n_neg=8, seed=11):
             else:
                 start = min(a for a, _ in r["iv"] + r["ign"])
                 cand = np.flatnonzero((w > 0) & (y == 0) & (np.arange(len(X)) * FE.HOP / FE.SAMPLE_RATE + 0.0214 < start))
-            k = int(cand[rng.integers(0, len(cand))])
+            if prob is not None:
+                pc = prob(X[cand])
+                mid = cand[(pc >= a) & (pc <= b)]
+                k = int(mid[rng.integers(0, len(mid))]) if len(mid) else int(cand[np.argmin(np.abs(pc - (a + b) / 2))])
+            else:
+                k = int(cand[rng.integers(0, len(cand))])
             frames.append(X[k])
             meta.append({"file": f, "frame": k, "kind": kind})
     return np.stack(frames), meta
 
 
-def export(name, rows, out_dir):
-    model, ck = load_model(name)
+def export(name, rows, out_dir, ckpt=None):
+    model, ck = load_model(name, ckpt)
     plain = M.PlainCNN(model).eval()
     path = os.path.join(out_dir, f"whistle-ckcnn-{name}.onnx")
     dummy = torch.rand(4, FE.BINS)
@@ -75,7 +90,7 @@ def export(name, rows, out_dir):
     # verify on real validation clips' frames + random frames
     Xs = [np.random.default_rng(0).random((64, FE.BINS), dtype=np.float32)]
     for f in sorted(f for f, r in rows.items() if r["split"] == "val")[:20]:
-        Xs.append(FE.normalise_db(FE.db_spectrum(D.load_real_audio(f))).astype(np.float32))
+        Xs.append(D.real_features(f))
     X = np.concatenate(Xs)
     with torch.no_grad():
         pt = torch.sigmoid(model(torch.from_numpy(X))).numpy()  # training form (kernel MLPs, BatchNorm)
@@ -88,7 +103,7 @@ def export(name, rows, out_dir):
     # evaluation by ~2.4e-6, so ORT-vs-torch agreement is asserted at 1e-5 (the tract test's tolerance).
     assert err < 1e-5, err  # ONNX graph vs the torch module it was exported from
     assert err_ck < 1e-5, err_ck  # vs the CKCNN itself (BN folding reorders float ops)
-    Xr, meta = reference_frames(rows)
+    Xr, meta = reference_frames(rows, prob=lambda Z: sess.run(["probability"], {"spectrum": Z})[0][:, 0])
     yr = sess.run(["probability"], {"spectrum": Xr})[0]
     with torch.no_grad():
         yt = plain(torch.from_numpy(Xr)).numpy()
@@ -108,10 +123,17 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--models", nargs="+", default=["small", "reference"])
     ap.add_argument("--out", default=HERE)
+    ap.add_argument("--merge", action="store_true", help="keep other models already in <out>/export.json")
     a = ap.parse_args()
     torch.set_num_threads(1)
     rows = D.load_labels()
-    res = {n: export(n, rows, a.out) for n in a.models}
+    res = {}
+    prev = os.path.join(a.out, "export.json")
+    if a.merge and os.path.exists(prev):
+        res = json.load(open(prev))
+    for n in a.models:
+        res[n] = export(n, rows, a.out)
+    res = {k: res[k] for k in ("small", "reference") if k in res}
     json.dump(res, open(os.path.join(a.out, "export.json"), "w"), indent=1)
 
 

@@ -82,22 +82,32 @@ class CKBlock(nn.Module):
         return F.elu(y + s[:, :, : y.shape[2]])
 
 
+def head_activation(name: str):
+    return {"tanh": torch.tanh, "elu": F.elu}[name]
+
+
 class Head(nn.Module):
-    def __init__(self, c: int, dropout: float):
+    """max over positions -> Linear(C,16) -> act -> dropout -> Linear(16,1) = logit.
+
+    act = tanh (paper; bounds |logit| by |fc2|_1 + |b|, so the probability saturates below 1)
+    or elu (shipped small model: unbounded logit, sigmoid reaches the full (0,1) range)."""
+
+    def __init__(self, c: int, dropout: float, act: str = "tanh"):
         super().__init__()
+        self.act = act
         self.fc1 = nn.Linear(c, 16)
         self.drop = nn.Dropout(dropout)
         self.fc2 = nn.Linear(16, 1)
 
     def forward(self, x):  # x [N, C, L]
         x = x.amax(dim=2)
-        return self.fc2(self.drop(torch.tanh(self.fc1(x))))  # logits
+        return self.fc2(self.drop(head_activation(self.act)(self.fc1(x))))  # logits
 
 
 class CKCNN(nn.Module):
     """Generic stack of CKBlocks; forward returns LOGITS [N,1]."""
 
-    def __init__(self, channels, ksizes, pools, crop=(0, 513), dropout=0.2):
+    def __init__(self, channels, ksizes, pools, crop=(0, 513), dropout=0.2, head_act="tanh"):
         super().__init__()
         self.crop = crop
         self.pools = list(pools)
@@ -107,7 +117,7 @@ class CKCNN(nn.Module):
             blocks.append(CKBlock(cin, c, k, dropout))
             cin = c
         self.blocks = nn.ModuleList(blocks)
-        self.head = Head(cin, dropout)
+        self.head = Head(cin, dropout, head_act)
 
     def features(self, x):
         x = x[:, self.crop[0]:self.crop[1]].unsqueeze(1)
@@ -123,7 +133,7 @@ class CKCNN(nn.Module):
     def config(self):
         return {"channels": [b.conv.bias.numel() for b in self.blocks],
                 "ksizes": [b.conv.kernel.ksize for b in self.blocks],
-                "pools": self.pools, "crop": list(self.crop)}
+                "pools": self.pools, "crop": list(self.crop), "head_act": self.head.act}
 
 
 def reference() -> CKCNN:
@@ -134,10 +144,16 @@ def reference() -> CKCNN:
 
 
 def small() -> CKCNN:
-    return CKCNN(channels=[16, 16, 16], ksizes=[31, 31, 15], pools=[2, 2, 1], crop=(32, 224))
+    """Shipped model (v3): unbounded ELU head."""
+    return CKCNN(channels=[16, 16, 16], ksizes=[31, 31, 15], pools=[2, 2, 1], crop=(32, 224), head_act="elu")
 
 
-BUILDERS = {"reference": reference, "small": small}
+def small_tanh() -> CKCNN:
+    """Previous shipped model (v2): same body, paper-style tanh head."""
+    return CKCNN(channels=[16, 16, 16], ksizes=[31, 31, 15], pools=[2, 2, 1], crop=(32, 224), head_act="tanh")
+
+
+BUILDERS = {"reference": reference, "small": small, "small_tanh": small_tanh}
 
 
 # --------------------------------------------------------------------------- export form
@@ -150,6 +166,7 @@ class PlainCNN(nn.Module):
         m = m.eval()
         self.crop = m.crop
         self.pools = list(m.pools)
+        self.head_act = m.head.act
         self.convs = nn.ModuleList()
         self.mixes = nn.ModuleList()
         self.shorts = []
@@ -198,4 +215,4 @@ class PlainCNN(nn.Module):
             if p > 1:
                 x = F.max_pool1d(x, p)
         x = x.amax(dim=2)
-        return torch.sigmoid(self.fc2(torch.tanh(self.fc1(x))))
+        return torch.sigmoid(self.fc2(head_activation(self.head_act)(self.fc1(x))))
