@@ -1,11 +1,261 @@
-//! `pose-inference`: camera frames -> MoveNet keypoints -> gesture events. The models are in
-//! `models/movenet/` and `models/gesture/`; the service itself is issue 4 and not built yet,
-//! so this binary says so instead of pretending to run.
+//! `pose-inference`: `refsense/camera/frame` -> `refsense/pose/keypoints` and
+//! `refsense/gesture/event`; and `detect`, the same code run offline on image files.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+use clap::{Parser, Subcommand};
+use refsense_msgs::{CameraFrame, GestureEvent, Header, KeypointSet, Stage, monotonic_ns};
+use refsense_transport::{Transport, Waiter};
+
+use pose_inference::frame::{FrameView, RegionSpec, RoiProvider};
+use pose_inference::pipeline::{Pose, PosePipeline};
+use pose_inference::temporal::{TemporalConfig, TemporalFilter};
+use pose_inference::{GESTURE_MODEL, MOVENET_MODEL, default_model, load_image};
+
+#[derive(Debug, Parser)]
+#[command(
+    version,
+    about = "Referee gestures from camera frames (MoveNet + joint-angle MLP)"
+)]
+struct Args {
+    /// MoveNet SinglePose Lightning ONNX (default: models/movenet/...).
+    #[arg(long, global = true)]
+    movenet: Option<PathBuf>,
+    /// Gesture MLP ONNX (default: models/gesture/gesture-mlp.onnx).
+    #[arg(long, global = true)]
+    gesture_model: Option<PathBuf>,
+    /// Frames of the same class before a gesture counts (the paper: 4).
+    #[arg(long, default_value_t = 4, global = true)]
+    min_frames: u32,
+    /// A longer gap between two frames restarts the count.
+    #[arg(long, default_value_t = 400, global = true)]
+    max_gap_ms: u64,
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the service (the default).
+    Run {
+        /// Referee region: `paper` (centre quarter of the width, lower half: the source
+        /// paper's fixed region), `full`, or X,Y,W,H in frame pixels.
+        #[arg(long, default_value = "paper")]
+        roi: RegionSpec,
+    },
+    /// Print one JSON line per image: gesture, probability, keypoints in image pixels.
+    Detect {
+        /// Region X,Y,W,H in image pixels (`paper`, `full`); default: the whole image.
+        #[arg(long, default_value = "full")]
+        roi: RegionSpec,
+        /// The images are consecutive frames: `gesture` applies the temporal rule and
+        /// `frame_gesture` is the single-frame answer.
+        #[arg(long)]
+        sequence: bool,
+        /// Frame rate the sequence was taken at (for the frame times of the rule).
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
+        images: Vec<PathBuf>,
+    },
+}
 
 fn main() -> std::process::ExitCode {
-    eprintln!(
-        "pose-inference: not implemented yet (issue 4). The MoveNet and gesture models with \
-         their reference outputs are in models/movenet and models/gesture."
+    refsense_transport::init_logging("pose-inference");
+    let args = Args::parse();
+    let temporal = TemporalConfig {
+        min_frames: args.min_frames,
+        max_gap_ns: args.max_gap_ms * 1_000_000,
+    };
+    let load = || {
+        let movenet = args
+            .movenet
+            .clone()
+            .unwrap_or_else(|| default_model(MOVENET_MODEL));
+        let mlp = args
+            .gesture_model
+            .clone()
+            .unwrap_or_else(|| default_model(GESTURE_MODEL));
+        PosePipeline::load(&movenet, &mlp)
+    };
+    let result = match args.command {
+        None => load().and_then(|p| run(p, RegionSpec::Paper, temporal)),
+        Some(Command::Run { roi }) => load().and_then(|p| run(p, roi, temporal)),
+        Some(Command::Detect {
+            roi,
+            sequence,
+            fps,
+            ref images,
+        }) => load().and_then(|p| detect(p, roi, sequence, fps, temporal, images)),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("pose-inference: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(
+    mut pipeline: PosePipeline,
+    mut region: RegionSpec,
+    temporal: TemporalConfig,
+) -> anyhow::Result<std::process::ExitCode> {
+    let transport = Transport::new("pose-inference")?;
+    let frames = transport.subscriber::<CameraFrame>()?;
+    let mut keypoints = transport.publisher::<KeypointSet>()?;
+    let mut events = transport.publisher::<GestureEvent>()?;
+    let mut rule = TemporalFilter::new(temporal);
+    let mut stream: Option<u32> = None;
+    let (mut processed, mut skipped, mut bad) = (0u64, 0u64, 0u64);
+    tracing::info!(
+        ?region,
+        min_frames = temporal.min_frames,
+        "recognising referee gestures"
     );
-    std::process::ExitCode::from(2)
+    Waiter::new()?.run(&[&frames], None, || -> anyhow::Result<_> {
+        // Only the newest frame: a stale frame is worth less than a fresh one, and a slow
+        // robot must not fall further and further behind the camera.
+        let mut latest = None;
+        while let Some(sample) = frames.receive() {
+            if latest.replace(sample).is_some() {
+                skipped += 1;
+            }
+        }
+        let Some(sample) = latest else {
+            return Ok(core::ops::ControlFlow::Continue(()));
+        };
+        let received_ns = monotonic_ns();
+        let in_header = *sample.user_header();
+        let view = match FrameView::from_camera(sample.payload()) {
+            Ok(v) => v,
+            Err(e) => {
+                bad += 1;
+                tracing::warn!(seq = in_header.seq, error = %e, "camera frame dropped");
+                return Ok(core::ops::ControlFlow::Continue(()));
+            }
+        };
+        if stream != Some(in_header.stream_id) {
+            rule.reset();
+            stream = Some(in_header.stream_id);
+        }
+        let roi = region.roi(view.width, view.height, in_header.capture_ns);
+        let pose = pipeline.process(&view, roi)?;
+        drop(sample);
+        processed += 1;
+        keypoints.publish(
+            Header::derived_from(&in_header),
+            Stage::PoseInference,
+            received_ns,
+            |k| pose.write_into(in_header.seq, k),
+        )?;
+        let step = rule.push(
+            pose.classification.gesture,
+            pose.classification.probability,
+            in_header.capture_ns,
+        );
+        if let Some(event) = step.event {
+            let header = Header::derived_from(&in_header);
+            events.publish(header, Stage::PoseInference, received_ns, |e| *e = event)?;
+            tracing::info!(
+                gesture = pose.classification.gesture.name(),
+                frames = event.frames,
+                probability = event.probability,
+                latency = %header.describe(monotonic_ns()),
+                "gesture"
+            );
+        }
+        Ok(core::ops::ControlFlow::Continue(()))
+    })?;
+    tracing::info!(
+        processed,
+        skipped,
+        bad,
+        frames_lost = frames.lost(),
+        events = events.published(),
+        "pose-inference stopped"
+    );
+    Ok(std::process::ExitCode::SUCCESS)
+}
+
+fn pose_json(file: &Path, pose: &Pose) -> serde_json::Map<String, serde_json::Value> {
+    let c = &pose.classification;
+    let mut m = serde_json::Map::new();
+    m.insert("file".into(), file.display().to_string().into());
+    m.insert("gesture".into(), c.gesture.name().into());
+    m.insert("probability".into(), serde_json::json!(c.probability));
+    m.insert(
+        "keypoints".into(),
+        serde_json::json!(
+            pose.keypoints
+                .iter()
+                .map(|k| k.to_vec())
+                .collect::<Vec<_>>()
+        ),
+    );
+    m.insert("roi".into(), serde_json::json!(pose.letterbox.roi.as_f32()));
+    m
+}
+
+fn detect(
+    mut pipeline: PosePipeline,
+    mut region: RegionSpec,
+    sequence: bool,
+    fps: f64,
+    temporal: TemporalConfig,
+    images: &[PathBuf],
+) -> anyhow::Result<std::process::ExitCode> {
+    if images.is_empty() {
+        anyhow::bail!(
+            "no images given: pose-inference detect [--roi X,Y,W,H] [--sequence] IMAGE..."
+        );
+    }
+    let mut rule = TemporalFilter::new(temporal);
+    let period_ns = (1e9 / fps.max(1e-3)) as u64;
+    let mut failed = 0usize;
+    for (i, file) in images.iter().enumerate() {
+        let result = load_image(file).and_then(|img| {
+            let view = FrameView::rgb(&img);
+            let roi = region.roi(img.width(), img.height(), 0);
+            pipeline
+                .process(&view, roi)
+                .with_context(|| format!("{}: pose inference", file.display()))
+        });
+        let pose = match result {
+            Ok(p) => p,
+            Err(e) => {
+                eprintln!("pose-inference: {e:#}");
+                failed += 1;
+                // A missing frame breaks "consecutive".
+                rule.reset();
+                continue;
+            }
+        };
+        let mut m = pose_json(file, &pose);
+        if sequence {
+            let c = &pose.classification;
+            let step = rule.push(c.gesture, c.probability, i as u64 * period_ns);
+            m.insert("frame_gesture".into(), c.gesture.name().into());
+            m.insert("frame_probability".into(), serde_json::json!(c.probability));
+            m.insert("gesture".into(), step.gesture.name().into());
+            // Confirmed: the run's mean probability; otherwise the frame's p(none).
+            let p = if step.gesture == refsense_msgs::Gesture::None {
+                c.probabilities[3]
+            } else {
+                step.run_probability
+            };
+            m.insert("probability".into(), serde_json::json!(p));
+            m.insert("run_frames".into(), serde_json::json!(step.run_frames));
+        }
+        println!("{}", serde_json::Value::Object(m));
+    }
+    if failed > 0 {
+        eprintln!(
+            "pose-inference: {failed} of {} images could not be read",
+            images.len()
+        );
+        return Ok(std::process::ExitCode::FAILURE);
+    }
+    Ok(std::process::ExitCode::SUCCESS)
 }

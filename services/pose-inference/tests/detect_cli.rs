@@ -1,0 +1,114 @@
+//! `pose-inference detect` on real, corrupt and truncated images.
+
+use std::path::Path;
+use std::process::Command;
+
+use serde_json::Value;
+
+fn testdata(name: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../models/movenet/testdata")
+        .join(name)
+        .display()
+        .to_string()
+}
+
+fn detect(args: &[&str]) -> (bool, Vec<Value>, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_pose-inference"))
+        .arg("detect")
+        .args(args)
+        .output()
+        .unwrap();
+    let lines = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    (
+        out.status.success(),
+        lines,
+        String::from_utf8(out.stderr).unwrap(),
+    )
+}
+
+#[test]
+fn corrupt_and_truncated_images_are_named_and_the_rest_still_processed() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = testdata("pose2sim_cam01_f010.png");
+    let bytes = std::fs::read(&good).unwrap();
+    let truncated = dir.path().join("truncated.png");
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let garbage = dir.path().join("garbage.jpg");
+    std::fs::write(&garbage, b"\xff\xd8\xff\xe0 definitely not a jpeg").unwrap();
+    let missing = dir.path().join("missing.png");
+    let (t, g, m) = (
+        truncated.display().to_string(),
+        garbage.display().to_string(),
+        missing.display().to_string(),
+    );
+    let (ok, lines, stderr) = detect(&[&t, &good, &g, &m]);
+    assert!(!ok, "non-zero exit when an image failed");
+    assert_eq!(
+        lines.len(),
+        1,
+        "the good image is still processed: {lines:?}"
+    );
+    assert_eq!(lines[0]["file"], good.as_str());
+    for bad in [&t, &g, &m] {
+        assert!(stderr.contains(bad.as_str()), "error names {bad}: {stderr}");
+    }
+    assert!(stderr.contains("3 of 4 images"), "{stderr}");
+}
+
+#[test]
+fn detect_prints_keypoints_in_image_pixels() {
+    let (ok, lines, stderr) = detect(&[&testdata("pose2sim_cam01_f010.png")]);
+    assert!(ok, "{stderr}");
+    let l = &lines[0];
+    assert_eq!(l["gesture"], "none", "a person standing with arms low");
+    let kp = l["keypoints"].as_array().unwrap();
+    assert_eq!(kp.len(), 17);
+    // Reference (ORT on the letterboxed frame): left hip at normalised (x 0.4312, y 0.3984)
+    // -> frame pixels x = (0.4312*192 - 42)/0.3, y = 0.3984*192/0.3.
+    let hip = kp[11].as_array().unwrap();
+    let (x, y) = (hip[0].as_f64().unwrap(), hip[1].as_f64().unwrap());
+    assert!(
+        x > 100.0 && x < 180.0 && y > 230.0 && y < 290.0,
+        "hip at {x},{y}"
+    );
+    // A ROI: keypoints still in full-image pixels, the ROI reported. (MoveNet may swap the
+    // person's left and right between the two inputs, so compare the hip midpoint.)
+    let mid = |kp: &Value| {
+        let p = |j: usize, c: usize| kp[j][c].as_f64().unwrap();
+        ((p(11, 0) + p(12, 0)) / 2.0, (p(11, 1) + p(12, 1)) / 2.0)
+    };
+    let (mx, my) = mid(&l["keypoints"]);
+    let (ok, lines, _) = detect(&[
+        "--roi",
+        "40,100,280,400",
+        &testdata("pose2sim_cam01_f010.png"),
+    ]);
+    assert!(ok);
+    assert_eq!(
+        lines[0]["roi"],
+        serde_json::json!([40.0, 100.0, 280.0, 400.0])
+    );
+    let (rx, ry) = mid(&lines[0]["keypoints"]);
+    assert!(
+        (rx - mx).abs() < 15.0 && (ry - my).abs() < 15.0,
+        "{rx},{ry} vs {mx},{my}"
+    );
+}
+
+#[test]
+fn sequence_mode_adds_the_frame_answer() {
+    let f = testdata("pose2sim_cam01_f010.png");
+    let (ok, lines, _) = detect(&["--sequence", &f, &f, &f, &f, &f]);
+    assert!(ok);
+    assert_eq!(lines.len(), 5);
+    for l in &lines {
+        assert_eq!(l["frame_gesture"], "none");
+        assert_eq!(l["gesture"], "none");
+    }
+    assert_eq!(lines[4]["run_frames"], 5);
+}
