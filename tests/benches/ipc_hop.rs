@@ -59,7 +59,12 @@ fn publish_iox<T: Topic>(fill: impl Fn(&mut T, u8)) {
     std::thread::sleep(Duration::from_millis(500)); // let the subscriber connect
     for i in 0..SAMPLES + 20 {
         publisher
-            .publish(Header::default(), Stage::CameraCapture, monotonic_ns(), |p| fill(p, i as u8))
+            .publish(
+                Header::default(),
+                Stage::CameraCapture,
+                monotonic_ns(),
+                |p| fill(p, i as u8),
+            )
             .unwrap();
         std::thread::sleep(PERIOD);
     }
@@ -112,20 +117,24 @@ fn measure_iox<T: Topic>(payload: Payload) -> Vec<u64> {
     let mut seen = 0;
     Waiter::new()
         .unwrap()
-        .run(&[&sub], Some(Duration::from_secs(5)), || -> Result<_, refsense_transport::TransportError> {
-            while let Some(s) = sub.receive() {
-                let now = monotonic_ns();
-                seen += 1;
-                if seen > 20 {
-                    lat.push(now - s.user_header().stages()[0].published_ns);
+        .run(
+            &[&sub],
+            Some(Duration::from_secs(5)),
+            || -> Result<_, refsense_transport::TransportError> {
+                while let Some(s) = sub.receive() {
+                    let now = monotonic_ns();
+                    seen += 1;
+                    if seen > 20 {
+                        lat.push(now - s.user_header().stages()[0].published_ns);
+                    }
                 }
-            }
-            Ok(if lat.len() >= SAMPLES {
-                core::ops::ControlFlow::Break(())
-            } else {
-                core::ops::ControlFlow::Continue(())
-            })
-        })
+                Ok(if lat.len() >= SAMPLES {
+                    core::ops::ControlFlow::Break(())
+                } else {
+                    core::ops::ControlFlow::Continue(())
+                })
+            },
+        )
         .unwrap();
     child.wait().unwrap();
     lat
@@ -165,7 +174,9 @@ fn main() {
             format!("rsbench{}_", std::process::id()),
         )
     };
-    println!("one-way latency, publisher and subscriber in separate processes, {SAMPLES} samples every {PERIOD:?}");
+    println!(
+        "one-way latency, publisher and subscriber in separate processes, {SAMPLES} samples every {PERIOD:?}"
+    );
     println!(
         "{:<40} {:>14} {:>14} {:>14} {:>14} {:>9}",
         "payload", "iox2 p50 us", "iox2 p99 us", "uds p50 us", "uds p99 us", "uds/iox2"

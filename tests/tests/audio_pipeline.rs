@@ -56,7 +56,11 @@ fn run_pipeline(rate: u32) {
         while let Some(s) = spectra.receive() {
             let p = s.payload();
             let h = s.user_header();
-            assert_eq!(h.stages().len(), 2, "capture and audio-feature stamped the header");
+            assert_eq!(
+                h.stages().len(),
+                2,
+                "capture and audio-feature stamped the header"
+            );
             assert_eq!(h.stages()[0].stage(), Some(Stage::AudioCapture));
             assert_eq!(h.stages()[1].stage(), Some(Stage::AudioFeature));
             assert!(h.capture_ns <= h.stages()[0].received_ns);
@@ -70,13 +74,20 @@ fn run_pipeline(rate: u32) {
     .unwrap_or_else(|| panic!("got {} of {} spectra ({prefix})", got.len(), expected.len()));
     assert!(capture.wait(Duration::from_secs(10)).success());
     feature.terminate();
-    assert!(feature.wait(Duration::from_secs(5)).success(), "clean exit on SIGTERM");
+    assert!(
+        feature.wait(Duration::from_secs(5)).success(),
+        "clean exit on SIGTERM"
+    );
 
     while let Some(c) = chunks.receive() {
         chunk_seqs.push(c.user_header().seq);
     }
     let frames = (2.0 * rate as f32) as usize;
-    assert_eq!(chunk_seqs.len(), frames.div_ceil(1024), "every chunk arrived");
+    assert_eq!(
+        chunk_seqs.len(),
+        frames.div_ceil(1024),
+        "every chunk arrived"
+    );
     assert!(
         chunk_seqs.iter().enumerate().all(|(i, s)| *s == i as u64),
         "chunk sequence numbers have no gap"

@@ -50,8 +50,14 @@ fn check(out: std::process::Output, file: &Path, problem: &str) {
     assert_ne!(out.status.code(), Some(101), "panicked: {stderr}");
     assert!(!stderr.contains("panicked"), "panicked: {stderr}");
     let name = file.file_name().unwrap().to_str().unwrap();
-    assert!(stderr.contains(name), "error does not name {name}: {stderr}");
-    assert!(stderr.contains(problem), "error does not say {problem:?}: {stderr}");
+    assert!(
+        stderr.contains(name),
+        "error does not name {name}: {stderr}"
+    );
+    assert!(
+        stderr.contains(problem),
+        "error does not say {problem:?}: {stderr}"
+    );
 }
 
 #[test]
@@ -74,7 +80,10 @@ fn capture_and_offline_extract_reject_bad_wav_files_clearly() {
             .output()
             .unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout).to_string();
-        assert!(stdout.contains("good.wav"), "the good file was still processed: {stdout}");
+        assert!(
+            stdout.contains("good.wav"),
+            "the good file was still processed: {stdout}"
+        );
         check(out, file, problem);
     }
 }

@@ -12,7 +12,11 @@ fn status(config: &std::path::Path) -> Vec<Value> {
         .args(["status", "--config", config.to_str().unwrap()])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     String::from_utf8(out.stdout)
         .unwrap()
         .lines()
@@ -58,7 +62,9 @@ args = ["--wav", "{wav}", "--pace", "realtime", "--loop"]
     // Wait until both run and spectra flow.
     wait_for(Duration::from_secs(10), || {
         while spectra.receive().is_some() {}
-        let s = std::fs::metadata(dir.path().join("state.json")).ok().map(|_| status(&config))?;
+        let s = std::fs::metadata(dir.path().join("state.json"))
+            .ok()
+            .map(|_| status(&config))?;
         (s.iter().all(|v| v["state"] == "running") && spectra.received() > 20).then_some(())
     })
     .expect("pipeline running with spectra flowing");
@@ -96,7 +102,11 @@ args = ["--wav", "{wav}", "--pace", "realtime", "--loop"]
     assert_ne!(feature["pid"].as_u64().unwrap(), feature_pid);
     assert_eq!(feature["last_exit"], "signal 9");
     let capture = service(&after, "capture");
-    assert_eq!(capture["pid"].as_u64().unwrap(), capture_pid, "capture never stopped");
+    assert_eq!(
+        capture["pid"].as_u64().unwrap(),
+        capture_pid,
+        "capture never stopped"
+    );
     assert_eq!(capture["restarts"], 0);
     for s in &after {
         for key in ["name", "pid", "state", "restarts", "uptime_s"] {
@@ -107,11 +117,18 @@ args = ["--wav", "{wav}", "--pace", "realtime", "--loop"]
     // SIGTERM stops everything, leaving no child behind.
     sup.terminate();
     assert!(sup.wait(Duration::from_secs(10)).success());
-    for pid in [capture_pid, service(&after, "audio-feature")["pid"].as_u64().unwrap()] {
+    for pid in [
+        capture_pid,
+        service(&after, "audio-feature")["pid"].as_u64().unwrap(),
+    ] {
         // SAFETY: kill(pid, 0) only probes for existence.
         let alive = unsafe { libc::kill(pid as i32, 0) } == 0;
         assert!(!alive, "pid {pid} outlived the supervisor");
     }
     let stopped = status(&config);
-    assert!(stopped.iter().all(|s| s["state"] == "stopped" || s["state"] == "exited"));
+    assert!(
+        stopped
+            .iter()
+            .all(|s| s["state"] == "stopped" || s["state"] == "exited")
+    );
 }

@@ -68,9 +68,8 @@ impl AlsaSource {
 
     fn reopen(&mut self) -> anyhow::Result<()> {
         let c = &self.config;
-        let ctx = |what: &str, e: alsa::Error| {
-            anyhow::anyhow!("ALSA device {:?}: {what}: {e}", c.device)
-        };
+        let ctx =
+            |what: &str, e: alsa::Error| anyhow::anyhow!("ALSA device {:?}: {what}: {e}", c.device);
         let pcm = PCM::new(&c.device, Direction::Capture, false).map_err(|e| ctx("open", e))?;
         let rate = {
             let hw = HwParams::any(&pcm).map_err(|e| ctx("hw params", e))?;

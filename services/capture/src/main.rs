@@ -1,4 +1,12 @@
-//! `capture`: microphone (ALSA) or WAV replay -> `refsense/audio/chunk`.
+//! `capture`: microphone (ALSA) or WAV replay -> `refsense/audio/chunk`; camera (V4L2) or
+//! image replay -> `refsense/camera/frame` on its own thread. Either part is optional.
+
+// The camera modules belong to the binary (the library crate is the audio part); the camera
+// loop runs on its own thread with its own iceoryx2 node.
+mod camera;
+mod camera_images;
+#[cfg(feature = "v4l2")]
+mod camera_v4l2;
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -13,7 +21,10 @@ use capture::wav_source::WavSource;
 use capture::{AudioSource, Next, Pace};
 
 #[derive(Debug, Parser)]
-#[command(version, about = "Captures microphone audio into refsense's shared memory")]
+#[command(
+    version,
+    about = "Captures microphone audio and camera frames into refsense's shared memory"
+)]
 struct Args {
     /// Replay this WAV file instead of a microphone.
     #[arg(long, conflicts_with = "alsa_device")]
@@ -21,7 +32,7 @@ struct Args {
     /// Replay pace.
     #[arg(long, value_enum, default_value = "realtime")]
     pace: Pace,
-    /// Replay the file again and again.
+    /// Replay the WAV file / the images again and again.
     #[arg(long = "loop")]
     looping: bool,
     /// ALSA capture device (NAO V6: "hw:0" or "default").
@@ -36,11 +47,82 @@ struct Args {
     /// Frames per chunk (at most 1024).
     #[arg(long, default_value_t = 1024)]
     frames: usize,
+    /// V4L2 camera device (NAO V6: /dev/video0 top, /dev/video1 bottom); YUYV.
+    #[arg(long, conflicts_with = "images")]
+    camera_device: Option<PathBuf>,
+    #[arg(long, default_value_t = 640)]
+    camera_width: u32,
+    #[arg(long, default_value_t = 480)]
+    camera_height: u32,
+    /// Replay these PNG/JPEG files as camera frames (directories: their images by name).
+    #[arg(long, num_args = 1..)]
+    images: Vec<PathBuf>,
+    /// Camera frame rate (V4L2 request, or the replay rate).
+    #[arg(long, default_value_t = 30.0)]
+    fps: f64,
+    /// Pixel format of the published camera frames.
+    #[arg(long, value_enum, default_value = "yuyv")]
+    camera_format: camera::OutputFormat,
+}
+
+/// Starts the camera thread, if a camera source was given.
+fn start_camera(
+    args: &Args,
+) -> anyhow::Result<Option<std::thread::JoinHandle<anyhow::Result<()>>>> {
+    let format = args.camera_format;
+    let open: OpenCamera = if !args.images.is_empty() {
+        // Checked here, so a wrong path fails before anything starts.
+        let files = camera_images::collect_images(&args.images)?;
+        let source = camera::ImageSource::new(files, args.fps, args.looping)?;
+        Box::new(move || Ok(Box::new(source) as Box<dyn camera::FrameSource>))
+    } else if let Some(device) = &args.camera_device {
+        open_v4l2(device.clone(), args)?
+    } else {
+        return Ok(None);
+    };
+    let handle = std::thread::Builder::new()
+        .name("camera".into())
+        .spawn(move || camera::run_camera(open, format))
+        .context("starting the camera thread")?;
+    Ok(Some(handle))
+}
+
+type OpenCamera = Box<dyn FnOnce() -> anyhow::Result<Box<dyn camera::FrameSource>> + Send>;
+
+#[cfg(feature = "v4l2")]
+fn open_v4l2(device: PathBuf, args: &Args) -> anyhow::Result<OpenCamera> {
+    let config = camera::V4l2Config {
+        device,
+        width: args.camera_width,
+        height: args.camera_height,
+        fps: args.fps.round().max(1.0) as u32,
+    };
+    Ok(Box::new(move || {
+        Ok(Box::new(camera::V4l2Source::open(config)?) as Box<dyn camera::FrameSource>)
+    }))
+}
+
+#[cfg(not(feature = "v4l2"))]
+fn open_v4l2(device: PathBuf, args: &Args) -> anyhow::Result<OpenCamera> {
+    let _ = (args.camera_width, args.camera_height);
+    anyhow::bail!(
+        "--camera-device {}: this capture was built without V4L2 support; rebuild with \
+         `cargo build -p capture --features v4l2` (needs libclang for the V4L2 bindings)",
+        device.display()
+    )
+}
+
+fn join_camera(handle: std::thread::JoinHandle<anyhow::Result<()>>) -> anyhow::Result<()> {
+    match handle.join() {
+        Ok(r) => r.context("camera capture failed"),
+        Err(_) => anyhow::bail!("the camera thread panicked"),
+    }
 }
 
 fn main() -> anyhow::Result<()> {
     refsense_transport::init_logging("capture");
     let args = Args::parse();
+    let camera = start_camera(&args)?;
     let mut source: Box<dyn AudioSource> = match (&args.wav, &args.alsa_device) {
         (Some(path), _) => Box::new(WavSource::open(
             path.clone(),
@@ -55,14 +137,27 @@ fn main() -> anyhow::Result<()> {
             format: args.format,
             period_frames: args.frames,
         })?),
-        (None, None) => anyhow::bail!("give an audio source: --wav FILE or --alsa-device NAME"),
+        (None, None) => match camera {
+            Some(handle) => return join_camera(handle),
+            None => anyhow::bail!(
+                "give a source: --wav FILE or --alsa-device NAME (audio), --images PATH... or \
+                 --camera-device DEV (camera)"
+            ),
+        },
     };
+    let mut camera = camera;
     let transport = Transport::new("capture")?;
     let mut publisher = transport.publisher::<AudioChunk>()?;
     tracing::info!(service = "capture", "publishing audio chunks");
     loop {
         if transport.sleep(Duration::ZERO).is_break() {
             break;
+        }
+        // A failed camera ends the process (the supervisor restarts it); one that just ran
+        // out of images lets the audio go on.
+        if camera.as_ref().is_some_and(|h| h.is_finished()) {
+            let handle = camera.take().expect("checked above");
+            join_camera(handle)?;
         }
         match source.next().context("audio source failed")? {
             Next::Block(block) => {
@@ -84,5 +179,8 @@ fn main() -> anyhow::Result<()> {
         recovered_errors = source.recovered_errors(),
         "capture stopped"
     );
-    Ok(())
+    match camera {
+        Some(handle) => join_camera(handle),
+        None => Ok(()),
+    }
 }

@@ -59,7 +59,9 @@ impl WavSource {
 
 impl AudioSource for WavSource {
     fn next(&mut self) -> anyhow::Result<Next> {
-        let n = self.stream.read_chunk(self.frames_per_block, &mut self.buf)?;
+        let n = self
+            .stream
+            .read_chunk(self.frames_per_block, &mut self.buf)?;
         if n == 0 {
             if !self.looping {
                 return Ok(Next::End);

@@ -1,0 +1,152 @@
+//! V4L2 capture (mmap streaming), YUYV at a set size and rate; re-opens the device on error.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::Context as _;
+use refsense_msgs::{PixelFormat, monotonic_ns};
+use v4l::buffer::Type;
+use v4l::io::mmap::Stream;
+use v4l::io::traits::CaptureStream;
+use v4l::video::Capture;
+use v4l::{Device, FourCC};
+
+use crate::camera::{CameraNext, FrameSink, FrameSource, RawFrame};
+
+#[derive(Debug, Clone)]
+pub struct V4l2Config {
+    /// e.g. `/dev/video0` (NAO V6: top camera), `/dev/video1` (bottom).
+    pub device: PathBuf,
+    pub width: u32,
+    pub height: u32,
+    pub fps: u32,
+}
+
+struct Open {
+    _device: Device,
+    stream: Stream<'static>,
+    width: u32,
+    height: u32,
+    stride: usize,
+}
+
+pub struct V4l2Source {
+    config: V4l2Config,
+    open: Option<Open>,
+    stream_id: u32,
+    recovered: u64,
+    backoff: Duration,
+}
+
+impl core::fmt::Debug for V4l2Source {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("V4l2Source")
+            .field("config", &self.config)
+            .field("open", &self.open.is_some())
+            .field("stream_id", &self.stream_id)
+            .finish_non_exhaustive()
+    }
+}
+
+fn open(config: &V4l2Config) -> anyhow::Result<Open> {
+    let name = config.device.display();
+    let device =
+        Device::with_path(&config.device).with_context(|| format!("{name}: cannot open"))?;
+    let mut fmt = device
+        .format()
+        .with_context(|| format!("{name}: VIDIOC_G_FMT"))?;
+    fmt.width = config.width;
+    fmt.height = config.height;
+    fmt.fourcc = FourCC::new(b"YUYV");
+    let fmt = device
+        .set_format(&fmt)
+        .with_context(|| format!("{name}: VIDIOC_S_FMT"))?;
+    anyhow::ensure!(
+        fmt.fourcc == FourCC::new(b"YUYV"),
+        "{name}: the device gives {} instead of YUYV",
+        fmt.fourcc
+    );
+    if let Err(e) = device.set_params(&v4l::video::capture::Parameters::with_fps(config.fps)) {
+        tracing::warn!(device = %name, error = %e, "cannot set the frame rate");
+    }
+    let stream = Stream::with_buffers(&device, Type::VideoCapture, 4)
+        .with_context(|| format!("{name}: cannot start mmap streaming"))?;
+    let stride = (fmt.stride as usize).max(fmt.width as usize * 2);
+    tracing::info!(device = %name, width = fmt.width, height = fmt.height, stride, "camera open");
+    Ok(Open {
+        _device: device,
+        stream,
+        width: fmt.width,
+        height: fmt.height,
+        stride,
+    })
+}
+
+impl V4l2Source {
+    /// Opens the device now, so a wrong path fails at start.
+    pub fn open(config: V4l2Config) -> anyhow::Result<V4l2Source> {
+        let o = open(&config)?;
+        Ok(V4l2Source {
+            config,
+            open: Some(o),
+            stream_id: 1,
+            recovered: 0,
+            backoff: Duration::from_millis(100),
+        })
+    }
+}
+
+impl FrameSource for V4l2Source {
+    fn next(&mut self, sink: &mut FrameSink<'_>) -> anyhow::Result<CameraNext> {
+        let Some(o) = self.open.as_mut() else {
+            match open(&self.config) {
+                Ok(o) => {
+                    self.open = Some(o);
+                    self.stream_id = self.stream_id.wrapping_add(1);
+                    self.backoff = Duration::from_millis(100);
+                    return Ok(CameraNext::Retry);
+                }
+                Err(e) => {
+                    tracing::warn!(error = %format!("{e:#}"), "camera re-open failed");
+                    let wait = self.backoff;
+                    self.backoff = (self.backoff * 2).min(Duration::from_secs(2));
+                    return Ok(CameraNext::Wait(wait));
+                }
+            }
+        };
+        match o.stream.next() {
+            Ok((buf, meta)) => {
+                let now = monotonic_ns();
+                // Drivers stamp buffers with CLOCK_MONOTONIC; use it when it is plausible.
+                let ts =
+                    meta.timestamp.sec as u64 * 1_000_000_000 + meta.timestamp.usec as u64 * 1000;
+                let capture_ns = if ts > 0 && ts <= now && now - ts < 1_000_000_000 {
+                    ts
+                } else {
+                    now
+                };
+                let used = (meta.bytesused as usize).min(buf.len());
+                sink(&RawFrame {
+                    width: o.width,
+                    height: o.height,
+                    format: PixelFormat::Yuyv,
+                    stride: o.stride,
+                    data: &buf[..used],
+                    capture_ns,
+                    stream_id: self.stream_id,
+                })?;
+                Ok(CameraNext::Frame)
+            }
+            Err(e) => {
+                tracing::warn!(device = %self.config.device.display(), error = %e, "camera error; re-opening");
+                self.open = None;
+                self.recovered += 1;
+                Ok(CameraNext::Wait(self.backoff))
+            }
+        }
+    }
+
+    fn recovered_errors(&self) -> u64 {
+        self.recovered
+    }
+}
