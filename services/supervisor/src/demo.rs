@@ -10,7 +10,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
-use refsense_msgs::{Header, Spectrum, WhistleEvent, monotonic_ns};
+use refsense_msgs::{
+    DecisionSource, GameState, GameStateDecision, Header, Spectrum, WhistleEvent, monotonic_ns,
+};
 use refsense_transport::{Transport, Waiter};
 
 use crate::config::{PipelineConfig, Restart, ServiceConfig, SupervisorConfig};
@@ -130,6 +132,30 @@ pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
     if whistle {
         services.push(service("whistle-inference", vec![], Restart::Always));
     }
+    let team = if whistle && exe_dir.join("team-comms").is_file() {
+        let team = TeamSim::new(&dir)?;
+        for (i, config) in team.configs.iter().enumerate() {
+            services.push(service(
+                &format!("team-comms-robot{}", i + 1),
+                vec![
+                    "run".into(),
+                    "--config".into(),
+                    config.display().to_string(),
+                ],
+                Restart::Always,
+            ));
+        }
+        for s in services
+            .iter_mut()
+            .filter(|s| s.name.starts_with("team-comms"))
+        {
+            s.binary = Some(PathBuf::from("team-comms"));
+            s.env.insert("RUST_LOG".into(), "warn".into());
+        }
+        Some(team)
+    } else {
+        None
+    };
     // Capture last, so every consumer is listening before the first chunk.
     services.push(service(
         "capture",
@@ -149,6 +175,20 @@ pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
     let transport = Transport::new("demo-monitor")?;
     let spectra = transport.subscriber::<Spectrum>()?;
     let whistles_sub = transport.subscriber::<WhistleEvent>()?;
+    let decisions = transport.subscriber::<GameStateDecision>()?;
+    let gc_stop = Arc::new(AtomicBool::new(false));
+    let gc_thread = team
+        .as_ref()
+        .map(|t| t.start_game_controller(Arc::clone(&gc_stop)));
+    if team.is_some() {
+        println!(
+            "team: 3 team-comms robots of team 24 on loopback, a GameController sending SET at 2 Hz;"
+        );
+        println!(
+            "      robot 1 hears the pipeline's whistles, robot 2 is told the same whistle (a teammate that heard it), robot 3 hears nothing"
+        );
+    }
+    let mut decision_stats = LatencyStats::default();
 
     let stop = Arc::new(AtomicBool::new(false));
     let done = Arc::new(AtomicBool::new(false));
@@ -185,7 +225,7 @@ pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
     let mut finished_at: Option<Instant> = None;
     let started = Instant::now();
     Waiter::new()?.run(
-        &[&spectra, &whistles_sub],
+        &[&spectra, &whistles_sub, &decisions],
         Some(Duration::from_millis(100)),
         || -> anyhow::Result<_> {
             let now = monotonic_ns();
@@ -229,6 +269,36 @@ pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
                     e.peak_frequency_hz,
                     h.describe(now)
                 );
+                if let Some(t) = &team {
+                    t.teammate_heard_whistle(e.confidence, now.saturating_sub(e.start_ns) / 1_000_000);
+                }
+            }
+            while let Some(d) = decisions.receive() {
+                let h = *d.user_header();
+                decision_stats.add(&h, now);
+                let d = d.payload();
+                let name = |c| GameState::from_code(c).map_or("?", GameState::name);
+                let source = match DecisionSource::from_code(d.source) {
+                    Some(DecisionSource::GameController) => "GameController",
+                    Some(DecisionSource::OwnSignal) => "own signal",
+                    Some(DecisionSource::Teammates) => "teammates",
+                    Some(DecisionSource::RolledBack) => "rolled back",
+                    None => "?",
+                };
+                let t0 = first_ns.unwrap_or(d.since_ns);
+                println!(
+                    "  TEAM DECISION (robot 1): act on {} since {:.2} s (GameController says {}), because: {source}, confidence {:.2}, supporters {:#b}{}",
+                    name(d.state),
+                    d.since_ns.saturating_sub(t0) as f64 / 1e9,
+                    name(d.gc_state),
+                    d.confidence,
+                    d.supporters_mask,
+                    if d.expected_gc_confirmation_ns > 0 {
+                        format!(", GameController expected to confirm in {:.1} s", d.expected_gc_confirmation_ns.saturating_sub(now) as f64 / 1e9)
+                    } else {
+                        String::new()
+                    }
+                );
             }
             if done.load(Ordering::Relaxed) {
                 // Let the last frames drain through the pipeline.
@@ -244,6 +314,10 @@ pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
         },
     )?;
     stop.store(true, Ordering::Relaxed);
+    gc_stop.store(true, Ordering::Relaxed);
+    if let Some(g) = gc_thread {
+        let _ = g.join();
+    }
     sup_thread
         .join()
         .map_err(|_| anyhow::anyhow!("supervisor thread panicked"))??;
@@ -260,6 +334,107 @@ pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
             whistle_stats.table()
         );
     }
+    if team.is_some() {
+        println!("team decisions received: {}", decisions.received());
+        println!(
+            "per-stage latency, team decisions:\n{}",
+            decision_stats.table()
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
+}
+
+/// Three team-comms robots on loopback ports and a GameController emitter.
+struct TeamSim {
+    configs: Vec<PathBuf>,
+    control_ports: Vec<u16>,
+    inject_robot2: String,
+    gc_socket: std::net::UdpSocket,
+}
+
+const DEMO_TEAM: u8 = 24;
+
+fn free_port() -> anyhow::Result<u16> {
+    Ok(std::net::UdpSocket::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port())
+}
+
+impl TeamSim {
+    fn new(dir: &Path) -> anyhow::Result<TeamSim> {
+        let gc_socket = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        let status_port = gc_socket.local_addr()?.port();
+        let control_ports = (0..3)
+            .map(|_| free_port())
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let team_ports = (0..3)
+            .map(|_| free_port())
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let inject_robot2 = format!("127.0.0.1:{}", free_port()?);
+        let destinations: Vec<String> = team_ports
+            .iter()
+            .map(|p| format!("\"127.0.0.1:{p}\""))
+            .collect();
+        let mut configs = Vec::new();
+        for i in 0..3 {
+            // Robot 1 is this pipeline's robot (iceoryx2 in and out); 2 and 3 are simulated.
+            let test = match i {
+                0 => String::new(),
+                1 => format!("[test]\nno_iceoryx = true\ninject_bind = \"{inject_robot2}\"\n"),
+                _ => "[test]\nno_iceoryx = true\n".to_string(),
+            };
+            let text = format!(
+                "team_number = {DEMO_TEAM}\nplayer_number = {}\nplayers_per_team = 3\n\
+                 [network]\ncontrol_bind = \"127.0.0.1:{}\"\nstatus_port = {status_port}\n\
+                 team_bind = \"127.0.0.1:{}\"\nteam_destinations = [{}]\n{test}",
+                i + 1,
+                control_ports[i],
+                team_ports[i],
+                destinations.join(", ")
+            );
+            let path = dir.join(format!("robot{}.toml", i + 1));
+            std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+            configs.push(path);
+        }
+        Ok(TeamSim {
+            configs,
+            control_ports,
+            inject_robot2,
+            gc_socket,
+        })
+    }
+
+    /// Sends SET (kick-off pending) at 2 Hz, like the GameController after the walk-in.
+    fn start_game_controller(&self, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<()> {
+        let socket = self
+            .gc_socket
+            .try_clone()
+            .expect("clone of a bound UDP socket");
+        let ports = self.control_ports.clone();
+        std::thread::spawn(move || {
+            let mut packet = refsense_spl::ControlPacket::new_game(DEMO_TEAM, 5, 3);
+            packet.state = refsense_spl::State::Set;
+            let mut n = 0u8;
+            while !stop.load(Ordering::Relaxed) {
+                packet.packet_number = n;
+                n = n.wrapping_add(1);
+                let bytes = packet.encode();
+                for p in &ports {
+                    let _ = socket.send_to(&bytes, ("127.0.0.1", *p));
+                }
+                std::thread::sleep(Duration::from_millis(500));
+            }
+        })
+    }
+
+    /// Tells robot 2 it heard the whistle that started `age_ms` ago.
+    fn teammate_heard_whistle(&self, confidence: f32, age_ms: u64) {
+        let line = format!(
+            "{{\"whistle\":{{\"confidence\":{confidence:.2},\"age_ms\":{age_ms},\"channels_voted\":4,\"channels_used\":4}}}}"
+        );
+        if let Ok(s) = std::net::UdpSocket::bind("127.0.0.1:0") {
+            let _ = s.send_to(line.as_bytes(), &self.inject_robot2);
+        }
+    }
 }
