@@ -70,28 +70,8 @@ impl OutputFormat {
     }
 }
 
-/// BT.601 full range (JFIF), the inverse of pose-inference's YUYV -> RGB.
-#[inline]
-pub fn rgb_to_yuv(r: u8, g: u8, b: u8) -> [u8; 3] {
-    let (r, g, b) = (f32::from(r), f32::from(g), f32::from(b));
-    let c = |x: f32| x.round().clamp(0.0, 255.0) as u8;
-    [
-        c(0.299 * r + 0.587 * g + 0.114 * b),
-        c(-0.168_736 * r - 0.331_264 * g + 0.5 * b + 128.0),
-        c(0.5 * r - 0.418_688 * g - 0.081_312 * b + 128.0),
-    ]
-}
-
-#[inline]
-fn yuv_to_rgb(y: u8, u: u8, v: u8) -> [u8; 3] {
-    let (y, u, v) = (f32::from(y), f32::from(u) - 128.0, f32::from(v) - 128.0);
-    let c = |x: f32| x.round().clamp(0.0, 255.0) as u8;
-    [
-        c(y + 1.402 * v),
-        c(y - 0.344_136 * u - 0.714_136 * v),
-        c(y + 1.772 * u),
-    ]
-}
+/// The frames' colour convention lives with their format in `refsense-msgs`.
+pub use refsense_msgs::{rgb_to_yuv, yuv_to_rgb};
 
 fn output_geometry(raw: &RawFrame<'_>, format: OutputFormat) -> (u32, usize) {
     let out_fmt = format.pixel_format();

@@ -132,6 +132,31 @@ impl PixelFormat {
     }
 }
 
+/// YUYV frames use BT.601 full range (JFIF; what the NAO's camera and V4L2 YUYV webcams
+/// deliver). Producer and consumer must agree on it, so the conversion lives here, once.
+#[inline]
+pub fn yuv_to_rgb(y: u8, u: u8, v: u8) -> [u8; 3] {
+    let (y, u, v) = (f32::from(y), f32::from(u) - 128.0, f32::from(v) - 128.0);
+    let c = |x: f32| x.round().clamp(0.0, 255.0) as u8;
+    [
+        c(y + 1.402 * v),
+        c(y - 0.344_136 * u - 0.714_136 * v),
+        c(y + 1.772 * u),
+    ]
+}
+
+/// RGB -> BT.601 full range YUV, the inverse of [`yuv_to_rgb`].
+#[inline]
+pub fn rgb_to_yuv(r: u8, g: u8, b: u8) -> [u8; 3] {
+    let (r, g, b) = (f32::from(r), f32::from(g), f32::from(b));
+    let c = |x: f32| x.round().clamp(0.0, 255.0) as u8;
+    [
+        c(0.299 * r + 0.587 * g + 0.114 * b),
+        c(-0.168_736 * r - 0.331_264 * g + 0.5 * b + 128.0),
+        c(0.5 * r - 0.418_688 * g - 0.081_312 * b + 128.0),
+    ]
+}
+
 /// One camera frame, written in place into shared memory by capture.
 #[repr(C)]
 #[derive(Debug, ZeroCopySend)]
