@@ -127,3 +127,24 @@ pub fn wait_for<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Optio
         std::thread::sleep(Duration::from_millis(5));
     }
 }
+
+/// Runs workspace binary `name` with `args`, asserts it succeeded (showing its stderr if not)
+/// and parses its standard output as JSON lines (the CLI contract of `status`, `detect`, ...).
+pub fn json_lines<S: AsRef<std::ffi::OsStr>>(name: &str, args: &[S]) -> Vec<serde_json::Value> {
+    let out = Command::new(bin(name))
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {name}: {e}"));
+    assert!(
+        out.status.success(),
+        "{name} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout)
+        .expect("JSON lines are UTF-8")
+        .lines()
+        .map(|l| {
+            serde_json::from_str(l).unwrap_or_else(|e| panic!("{name}: bad JSON line {l:?}: {e}"))
+        })
+        .collect()
+}

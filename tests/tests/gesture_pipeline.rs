@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use refsense_msgs::{Gesture, GestureEvent, KeypointSet, Stage};
-use refsense_tests::{Proc, bin, isolate, wait_for};
+use refsense_tests::{Proc, isolate, json_lines, wait_for};
 use refsense_transport::Transport;
 
 const FRAMES: [&str; 3] = [
@@ -28,21 +28,11 @@ fn testdata() -> PathBuf {
 /// Hip midpoint of `detect`'s keypoints for each source image, in image pixels.
 fn offline_hips() -> Vec<(f64, f64, f64)> {
     let files: Vec<PathBuf> = FRAMES.iter().map(|f| testdata().join(f)).collect();
-    let out = std::process::Command::new(bin("pose-inference"))
-        .arg("detect")
-        .args(&files)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| {
-            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+    let mut args = vec![PathBuf::from("detect")];
+    args.extend(files);
+    json_lines("pose-inference", &args)
+        .into_iter()
+        .map(|v| {
             let k = |j: usize, c: usize| v["keypoints"][j][c].as_f64().unwrap();
             let score = (k(11, 2) + k(12, 2)) / 2.0;
             (

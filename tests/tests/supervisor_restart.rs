@@ -3,25 +3,15 @@
 use std::time::{Duration, Instant};
 
 use refsense_msgs::Spectrum;
-use refsense_tests::{Proc, bin_dir, isolate, wait_for};
+use refsense_tests::{Proc, isolate, json_lines, wait_for};
 use refsense_transport::Transport;
 use serde_json::Value;
 
 fn status(config: &std::path::Path) -> Vec<Value> {
-    let out = std::process::Command::new(bin_dir().join("supervisor"))
-        .args(["status", "--config", config.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
+    json_lines(
+        "supervisor",
+        &["status", "--config", config.to_str().unwrap()],
+    )
 }
 
 fn service<'a>(all: &'a [Value], name: &str) -> &'a Value {
