@@ -5,6 +5,7 @@
 pub mod classifier;
 pub mod features;
 pub mod frame;
+pub mod kernels;
 pub mod movenet;
 pub mod onnx;
 pub mod pipeline;

@@ -6,7 +6,8 @@ use anyhow::{Context as _, bail};
 use tract_onnx::prelude::*;
 
 use crate::frame::{INPUT_BYTES, INPUT_SIDE};
-use crate::onnx::{Plan, load_fixed};
+use crate::kernels::{Kernels, Replaced};
+use crate::onnx::{Plan, load_fixed_with};
 
 /// The expected I/O, spelled out in every load error.
 pub const CONTRACT: &str = "input `input:0` int32 [1, 192, 192, 3] (RGB 0..255) and output \
@@ -19,6 +20,7 @@ pub struct MoveNet {
     path: PathBuf,
     plan: Plan,
     input: Tensor,
+    replaced: Replaced,
 }
 
 impl core::fmt::Debug for MoveNet {
@@ -30,17 +32,34 @@ impl core::fmt::Debug for MoveNet {
 }
 
 impl MoveNet {
-    /// Loads, checks and optimises the model once.
+    /// Loads, checks and optimises the model once, with refsense's kernels.
     pub fn load(path: impl AsRef<Path>) -> anyhow::Result<MoveNet> {
+        MoveNet::load_with(path, Kernels::Refsense)
+    }
+
+    /// [`MoveNet::load`] with a choice of kernels (tract's own plan for comparison).
+    pub fn load_with(path: impl AsRef<Path>, kernels: Kernels) -> anyhow::Result<MoveNet> {
         let path = path.as_ref().to_path_buf();
-        let plan = load_fixed(
+        let (plan, replaced) = load_fixed_with(
             &path,
             (i32::datum_type(), &[1, INPUT_SIDE, INPUT_SIDE, 3]),
             (f32::datum_type(), &[1, 1, 17, 3]),
             CONTRACT,
+            kernels,
         )?;
+        tracing::debug!("{}: refsense kernels for {replaced}", path.display());
         let input = Tensor::zero::<i32>(&[1, INPUT_SIDE, INPUT_SIDE, 3])?;
-        Ok(MoveNet { path, plan, input })
+        Ok(MoveNet {
+            path,
+            plan,
+            input,
+            replaced,
+        })
+    }
+
+    /// The nodes of tract's plan that run refsense's kernels.
+    pub fn replaced(&self) -> Replaced {
+        self.replaced
     }
 
     pub fn path(&self) -> &Path {

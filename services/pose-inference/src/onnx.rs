@@ -6,17 +6,31 @@ use std::sync::Arc;
 use anyhow::{Context as _, bail};
 use tract_onnx::prelude::*;
 
+use crate::kernels::{self, Kernels, Replaced};
+
 /// An optimised, runnable plan for one fixed input shape.
 pub type Plan = Arc<TypedRunnableModel>;
 
 /// Loads `path`, fixes input 0 to `input` (`dtype`, `shape`), checks the output is `out_dtype`
-/// with `out_shape`, and optimises it. `contract` describes the expected I/O for errors.
+/// with `out_shape`, and optimises it with refsense's kernels. `contract` describes the
+/// expected I/O for errors.
 pub fn load_fixed(
     path: &Path,
     input: (DatumType, &[usize]),
     output: (DatumType, &[usize]),
     contract: &str,
 ) -> anyhow::Result<Plan> {
+    load_fixed_with(path, input, output, contract, Kernels::Refsense).map(|(plan, _)| plan)
+}
+
+/// [`load_fixed`] with a choice of kernels; also says which nodes got refsense's.
+pub fn load_fixed_with(
+    path: &Path,
+    input: (DatumType, &[usize]),
+    output: (DatumType, &[usize]),
+    contract: &str,
+    kernels: Kernels,
+) -> anyhow::Result<(Plan, Replaced)> {
     let name = path.display();
     if !path.is_file() {
         bail!("{name}: model file not found (expected an ONNX model with {contract})");
@@ -61,8 +75,10 @@ pub fn load_fixed(
             input.1
         );
     }
-    typed
-        .into_optimized()
-        .and_then(|m| m.into_runnable())
-        .with_context(|| format!("{name}: optimising"))
+    let (optimized, replaced) =
+        kernels::optimize(typed, kernels).with_context(|| format!("{name}: optimising"))?;
+    let plan = optimized
+        .into_runnable()
+        .with_context(|| format!("{name}: optimising"))?;
+    Ok((plan, replaced))
 }

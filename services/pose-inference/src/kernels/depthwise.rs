@@ -1,0 +1,377 @@
+//! 3x3 depthwise convolution, f32, one pass per channel plane (CHW) or per image row (HWC), with
+//! the bias and an optional clamp (ReLU6) in the same pass.
+//!
+//! The input is first copied into a zero-padded scratch plane, so every tap of the inner loop
+//! reads a plain contiguous run and the compiler vectorises it (AVX2 here, SSE on the NAO).
+//! A stride-2 conv deinterleaves each padded row into its even and odd columns, which turns the
+//! strided taps into contiguous ones too.
+
+use std::cell::RefCell;
+
+use tract_onnx::prelude::*;
+use tract_onnx::tract_core::internal::*;
+
+/// Memory order of the data tensor (the batch axis, if any, has length 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Layout {
+    /// `[C, H, W]` or `[1, C, H, W]`
+    Chw,
+    /// `[H, W, C]` or `[1, H, W, C]`
+    Hwc,
+}
+
+/// The geometry of one depthwise conv: what tract's `DepthWiseConv` node computes, minus the
+/// weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Geometry {
+    pub layout: Layout,
+    pub channels: usize,
+    pub input_hw: [usize; 2],
+    pub output_hw: [usize; 2],
+    /// The same stride on both axes: 1 or 2.
+    pub stride: usize,
+    /// Zero padding before the first row and the first column.
+    pub pad_before: [usize; 2],
+}
+
+impl Geometry {
+    /// Checks what the kernel handles: stride 1 or 2 and an output whose taps stay inside
+    /// the padded input on the `before` side (the `after` side is padded as far as needed).
+    pub fn check(&self) -> TractResult<()> {
+        ensure!(
+            self.stride == 1 || self.stride == 2,
+            "stride {}",
+            self.stride
+        );
+        ensure!(self.channels > 0, "no channels");
+        for a in 0..2 {
+            ensure!(self.pad_before[a] <= 2, "pad_before {:?}", self.pad_before);
+            ensure!(
+                self.output_hw[a] > 0 && self.input_hw[a] > 0,
+                "empty {self:?}"
+            );
+            // the last output tap must read a real row/column or the padding right after it
+            let last = (self.output_hw[a] - 1) * self.stride;
+            ensure!(
+                last < self.input_hw[a] + self.pad_before[a],
+                "output {:?} too large for {self:?}",
+                self.output_hw
+            );
+        }
+        Ok(())
+    }
+
+    /// Rows / columns of the zero-padded plane the taps read.
+    fn padded(&self) -> [usize; 2] {
+        core::array::from_fn(|a| {
+            let needed = (self.output_hw[a] - 1) * self.stride + 3;
+            needed.max(self.input_hw[a] + self.pad_before[a])
+        })
+    }
+}
+
+/// A depthwise 3x3 conv with its weights, bias and clamp, as a tract op with one input.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Depthwise3x3 {
+    pub geometry: Geometry,
+    /// `[channel][tap]`, tap = ky * 3 + kx (CHW) or `[tap][channel]` (HWC)
+    pub kernel: Arc<Tensor>,
+    pub bias: Arc<Tensor>,
+    /// `max(lo)` then `min(hi)` on the output, if a clamp was fused.
+    pub clamp: Option<(f32, f32)>,
+}
+
+impl Eq for Depthwise3x3 {}
+
+impl Depthwise3x3 {
+    pub fn new(
+        geometry: Geometry,
+        kernel: Vec<f32>,
+        bias: Vec<f32>,
+        clamp: Option<(f32, f32)>,
+    ) -> TractResult<Depthwise3x3> {
+        geometry.check()?;
+        let c = geometry.channels;
+        ensure!(
+            kernel.len() == 9 * c,
+            "kernel has {} values, want {}",
+            kernel.len(),
+            9 * c
+        );
+        ensure!(bias.len() == c, "bias has {} values, want {c}", bias.len());
+        Ok(Depthwise3x3 {
+            geometry,
+            kernel: Arc::new(tensor1(&kernel)),
+            bias: Arc::new(tensor1(&bias)),
+            clamp,
+        })
+    }
+
+    fn run(&self, x: &[f32], y: &mut [f32]) -> TractResult<()> {
+        let args = Args {
+            g: &self.geometry,
+            x,
+            kernel: self.kernel.try_as_plain_ram()?.as_slice::<f32>()?,
+            bias: self.bias.try_as_plain_ram()?.as_slice::<f32>()?,
+            clamp: self.clamp,
+        };
+        let c = self.geometry.channels;
+        let ([h, w], [oh, ow]) = (self.geometry.input_hw, self.geometry.output_hw);
+        ensure!(x.len() == c * h * w && y.len() == c * oh * ow);
+        SCRATCH.with_borrow_mut(|scratch| dispatch(&args, y, scratch));
+        Ok(())
+    }
+}
+
+thread_local! {
+    /// Padded planes and one flat output plane, reused from call to call (MoveNet's largest
+    /// padded input is ~1.2 MB).
+    static SCRATCH: RefCell<(Vec<f32>, Vec<f32>)> = const { RefCell::new((Vec::new(), Vec::new())) };
+}
+
+struct Args<'a> {
+    g: &'a Geometry,
+    x: &'a [f32],
+    kernel: &'a [f32],
+    bias: &'a [f32],
+    clamp: Option<(f32, f32)>,
+}
+
+/// The AVX2+FMA build of the kernels where the CPU has them (this machine), the portable one
+/// otherwise (SSE on the NAO's Atom).
+fn dispatch(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>)) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has AVX2 and FMA.
+        return unsafe { dispatch_avx2_fma(a, y, scratch) };
+    }
+    run_layout::<false>(a, y, scratch)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn dispatch_avx2_fma(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>)) {
+    run_layout::<true>(a, y, scratch)
+}
+
+#[inline(always)]
+fn run_layout<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>)) {
+    match a.g.layout {
+        Layout::Chw => chw::<FMA>(a, y, scratch),
+        Layout::Hwc => hwc::<FMA>(a, y, &mut scratch.0),
+    }
+}
+
+/// `acc + k * x`, fused where the build has FMA (the two differ in the last bit only).
+#[inline(always)]
+fn madd<const FMA: bool>(k: f32, x: f32, acc: f32) -> f32 {
+    if FMA { k.mul_add(x, acc) } else { acc + k * x }
+}
+
+fn zeroed(v: &mut Vec<f32>, len: usize) -> &mut [f32] {
+    v.clear();
+    v.resize(len, 0.0);
+    &mut v[..]
+}
+
+/// CHW: the zero-padded input plane is split into its `stride x stride` phases (row and column
+/// parity for stride 2), so that every tap of every output reads its phase plane at one fixed
+/// offset from the output's flat index. One channel is then a single flat loop of 9
+/// multiply-adds per output, vectorised across the plane whatever its width (6 to 96 here);
+/// the columns past the output width are computed and dropped.
+#[inline(always)]
+fn chw<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>)) {
+    let g = a.g;
+    let s = g.stride;
+    let ([h, w], [oh, ow]) = (g.input_hw, g.output_hw);
+    let [ph, pw] = g.padded();
+    let [pt, pl] = g.pad_before;
+    let (qh, qw) = (ph.div_ceil(s), pw.div_ceil(s));
+    let phase_len = qh * qw;
+    let phases = zeroed(&mut scratch.0, s * s * phase_len);
+    // flat outputs: row oy at oy * qw, the last one ends at its last valid column
+    let n = (oh - 1) * qw + ow;
+    let flat = zeroed(&mut scratch.1, n);
+    let offsets: [usize; 9] = core::array::from_fn(|tap| {
+        let (ky, kx) = (tap / 3, tap % 3);
+        ((ky % s) * s + kx % s) * phase_len + (ky / s) * qw + kx / s
+    });
+    for ch in 0..g.channels {
+        let src = &a.x[ch * h * w..][..h * w];
+        for r in 0..h {
+            let pr = r + pt;
+            let row = &src[r * w..][..w];
+            if s == 1 {
+                phases[pr * qw + pl..][..w].copy_from_slice(row);
+            } else {
+                // padded column pc goes to phase pc % 2, column pc / 2
+                let base = (pr % 2) * 2 * phase_len + (pr / 2) * qw;
+                let (even, odd) = phases[base..].split_at_mut(phase_len);
+                let (mut row, mut j) = (row, pl / 2);
+                if pl % 2 == 1 {
+                    odd[j] = row[0];
+                    row = &row[1..];
+                    j += 1;
+                }
+                let pairs = row.len() / 2;
+                let (even_run, odd_run) = (&mut even[j..][..pairs], &mut odd[j..][..pairs]);
+                for ((e, o), pair) in even_run.iter_mut().zip(odd_run).zip(row.chunks_exact(2)) {
+                    *e = pair[0];
+                    *o = pair[1];
+                }
+                if row.len() % 2 == 1 {
+                    even[j + pairs] = row[row.len() - 1];
+                }
+            }
+        }
+        // the padding is never written, so it stays zero for the next channel
+        let k: [f32; 9] = a.kernel[ch * 9..][..9].try_into().unwrap();
+        let taps: [&[f32]; 9] = core::array::from_fn(|t| &phases[offsets[t]..][..n]);
+        let b = a.bias[ch];
+        for i in 0..n {
+            let mut acc = b;
+            for t in 0..9 {
+                acc = madd::<FMA>(k[t], taps[t][i], acc);
+            }
+            flat[i] = acc;
+        }
+        let out = &mut y[ch * oh * ow..][..oh * ow];
+        for (oy, o) in out.chunks_exact_mut(ow).enumerate() {
+            o.copy_from_slice(&flat[oy * qw..][..ow]);
+            clamp(o, a.clamp);
+        }
+    }
+}
+
+/// HWC: one output pixel at a time, 8 channels at a time in registers.
+#[inline(always)]
+fn hwc<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut Vec<f32>) {
+    const LANES: usize = 8;
+    let g = a.g;
+    let (c, s) = (g.channels, g.stride);
+    let ([h, w], [oh, ow]) = (g.input_hw, g.output_hw);
+    let [ph, pw] = g.padded();
+    let [pt, pl] = g.pad_before;
+    let plane = zeroed(scratch, ph * pw * c);
+    for r in 0..h {
+        plane[((r + pt) * pw + pl) * c..][..w * c].copy_from_slice(&a.x[r * w * c..][..w * c]);
+    }
+    let lanes8 = |v: &[f32], at: usize| -> [f32; LANES] { v[at..at + LANES].try_into().unwrap() };
+    for oy in 0..oh {
+        let rows: [&[f32]; 3] =
+            core::array::from_fn(|ky| &plane[(oy * s + ky) * pw * c..][..pw * c]);
+        for (ox, o) in y[oy * ow * c..][..ow * c].chunks_exact_mut(c).enumerate() {
+            let base = ox * s * c;
+            let mut c0 = 0;
+            while c0 + LANES <= c {
+                let mut acc = lanes8(a.bias, c0);
+                for (ky, row) in rows.iter().enumerate() {
+                    for kx in 0..3 {
+                        let src = lanes8(row, base + kx * c + c0);
+                        let k = lanes8(a.kernel, (ky * 3 + kx) * c + c0);
+                        for j in 0..LANES {
+                            acc[j] = madd::<FMA>(k[j], src[j], acc[j]);
+                        }
+                    }
+                }
+                o[c0..c0 + LANES].copy_from_slice(&acc);
+                c0 += LANES;
+            }
+            for ch in c0..c {
+                let mut acc = a.bias[ch];
+                for (ky, row) in rows.iter().enumerate() {
+                    for kx in 0..3 {
+                        acc = madd::<FMA>(
+                            a.kernel[(ky * 3 + kx) * c + ch],
+                            row[base + kx * c + ch],
+                            acc,
+                        );
+                    }
+                }
+                o[ch] = acc;
+            }
+            clamp(o, a.clamp);
+        }
+    }
+}
+
+/// `max(lo)` then `min(hi)`, as tract's Max+Min chain (and ONNX Clip) computes it.
+#[inline(always)]
+fn clamp(o: &mut [f32], lo_hi: Option<(f32, f32)>) {
+    if let Some((lo, hi)) = lo_hi {
+        for v in o.iter_mut() {
+            *v = v.max(lo).min(hi);
+        }
+    }
+}
+
+impl Op for Depthwise3x3 {
+    fn name(&self) -> StaticName {
+        "RefsenseDepthwise3x3".into()
+    }
+
+    fn info(&self) -> TractResult<Vec<String>> {
+        Ok(vec![format!(
+            "{:?} c={} {:?}->{:?} stride {} pad {:?} clamp {:?}",
+            self.geometry.layout,
+            self.geometry.channels,
+            self.geometry.input_hw,
+            self.geometry.output_hw,
+            self.geometry.stride,
+            self.geometry.pad_before,
+            self.clamp
+        )])
+    }
+
+    fn validation(&self) -> Validation {
+        Validation::Rounding
+    }
+
+    op_as_typed_op!();
+}
+
+impl EvalOp for Depthwise3x3 {
+    op_out_of_plan!();
+
+    fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+        let input = args_1!(inputs);
+        let shape = self.output_shape(input.shape())?;
+        let x = input.try_as_plain_ram()?.as_slice::<f32>()?;
+        // SAFETY: `run` writes every element of the output.
+        let mut output = unsafe { Tensor::uninitialized::<f32>(&shape)? };
+        self.run(x, output.try_as_plain_ram_mut()?.as_slice_mut::<f32>()?)?;
+        Ok(tvec!(output.into_tvalue()))
+    }
+}
+
+impl Depthwise3x3 {
+    /// The output shape for an input of `shape`, which must match the geometry.
+    fn output_shape(&self, shape: &[usize]) -> TractResult<TVec<usize>> {
+        let g = &self.geometry;
+        let (c, [h, w], [oh, ow]) = (g.channels, g.input_hw, g.output_hw);
+        let (want, out): (TVec<usize>, TVec<usize>) = match g.layout {
+            Layout::Chw => (tvec!(c, h, w), tvec!(c, oh, ow)),
+            Layout::Hwc => (tvec!(h, w, c), tvec!(oh, ow, c)),
+        };
+        match shape.len() {
+            3 if shape == &*want => Ok(out),
+            4 if shape[0] == 1 && shape[1..] == *want => {
+                Ok(std::iter::once(1).chain(out).collect())
+            }
+            _ => bail!("RefsenseDepthwise3x3 {g:?}: input shape {shape:?}"),
+        }
+    }
+}
+
+impl TypedOp for Depthwise3x3 {
+    fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
+        ensure!(inputs.len() == 1 && inputs[0].datum_type == f32::datum_type());
+        let shape = inputs[0]
+            .shape
+            .as_concrete()
+            .context("RefsenseDepthwise3x3 needs a concrete input shape")?;
+        Ok(tvec!(f32::fact(self.output_shape(shape)?)))
+    }
+
+    as_op!();
+}

@@ -1,0 +1,402 @@
+//! refsense kernels in tract's optimised plan, where tract's generic ones are slow for
+//! MoveNet (measured with `examples/movenet_profile.rs`):
+//!
+//! - every 3x3 depthwise conv, with the ReLU6 clamp that follows it fused in
+//!   ([`depthwise::Depthwise3x3`]; tract runs the clamp as a separate pass over the tensor);
+//! - the FPN's 2x bilinear `Resize` ([`resize::Bilinear2x`]);
+//! - a binary op's constant operand whose values are all equal becomes a one-element constant,
+//!   so tract runs it as a by-scalar op: MoveNet's input scaling `x * [1/127.5; 3]` went
+//!   through tract's generic broadcasting path at 1 ms a frame.
+//!
+//! Everything else stays tract's. The replacement is a graph rewrite of the plan tract has
+//! already optimised, so layouts are settled: each node is replaced only if its facts match
+//! what the kernel computes, and left as it is otherwise. [`optimize`] returns what it replaced,
+//! and the tests compare the whole plan against tract's own on real frames.
+
+pub mod depthwise;
+pub mod resize;
+
+use std::collections::HashMap;
+
+use tract_onnx::prelude::*;
+use tract_onnx::tract_core::ops::binary::{OptBinChain, TypedBinOp};
+use tract_onnx::tract_core::ops::cnn::{Conv, KernelFormat};
+use tract_onnx::tract_core::ops::konst::Const;
+use tract_onnx::tract_core::ops::math::{Max, Min};
+use tract_onnx::tract_core::ops::nn::{CoordTransformer, Interpolator, Resize};
+
+use depthwise::{Depthwise3x3, Geometry, Layout};
+use resize::Bilinear2x;
+
+/// Which kernels a plan runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Kernels {
+    /// tract's plan with refsense's kernels where they apply (the default).
+    #[default]
+    Refsense,
+    /// tract's optimised plan as it is (for comparison).
+    Tract,
+}
+
+/// What [`optimize`] replaced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Replaced {
+    pub uniform_consts: usize,
+    pub depthwise: usize,
+    /// clamps fused into a depthwise conv
+    pub clamps: usize,
+    pub resizes: usize,
+}
+
+impl std::fmt::Display for Replaced {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} depthwise convs ({} with their clamp), {} resizes, {} uniform constants",
+            self.depthwise, self.clamps, self.resizes, self.uniform_consts
+        )
+    }
+}
+
+/// Declutters and optimises `model` as `into_optimized` does, then (for [`Kernels::Refsense`])
+/// puts refsense kernels in.
+pub fn optimize(mut model: TypedModel, kernels: Kernels) -> TractResult<(TypedModel, Replaced)> {
+    let mut replaced = Replaced::default();
+    if kernels == Kernels::Tract {
+        return Ok((model.into_optimized()?, replaced));
+    }
+    model.declutter()?;
+    replaced.uniform_consts = scalarise_uniform_consts(&mut model)?;
+    if replaced.uniform_consts > 0 {
+        model.declutter()?;
+    }
+    let convs = depthwise_convs(&model)?;
+    model.optimize()?;
+    replaced.depthwise = replace_depthwise(&mut model, &convs, &mut replaced.clamps)?;
+    replaced.resizes = replace_resizes(&mut model)?;
+    Ok((model.into_compact()?, replaced))
+}
+
+/// A constant whose values are all equal, feeding only binary ops that it does not widen,
+/// becomes a one-element constant of the same rank.
+fn scalarise_uniform_consts(model: &mut TypedModel) -> TractResult<usize> {
+    let mut n = 0;
+    for id in 0..model.nodes().len() {
+        let node = model.node(id);
+        let Some(konst) = node.op_as::<Const>() else {
+            continue;
+        };
+        let t = konst.val();
+        if t.len() < 2 || t.datum_type() != f32::datum_type() || !t.is_plain() {
+            continue;
+        }
+        let values = t.try_as_plain_ram()?.as_slice::<f32>()?;
+        if values.iter().any(|v| v.to_bits() != values[0].to_bits()) {
+            continue;
+        }
+        let outlet = OutletId::new(id, 0);
+        let succs = model.outlet_successors(outlet);
+        let all_narrow = !succs.is_empty()
+            && succs.iter().all(|inlet| {
+                let user = model.node(inlet.node);
+                if user.op_as::<TypedBinOp>().is_none() || user.inputs.len() != 2 {
+                    return false;
+                }
+                let other = user.inputs[1 - inlet.slot];
+                match model.outlet_fact(other) {
+                    Ok(f) => f.shape == user.outputs[0].fact.shape,
+                    Err(_) => false,
+                }
+            });
+        if !all_narrow {
+            continue;
+        }
+        let shape: TVec<usize> = t.shape().iter().map(|_| 1).collect();
+        let scalar = Arc::new(tensor0(values[0]).into_shape(&shape)?);
+        let fact = TypedFact::try_from(&scalar)?;
+        let node = model.node_mut(id);
+        node.op = Box::new(Const::new(scalar)?);
+        node.outputs[0].fact = fact;
+        n += 1;
+    }
+    Ok(n)
+}
+
+/// What the decluttered model says of one depthwise conv: the optimised plan keeps the node's
+/// name but not these facts in a form we can read.
+#[derive(Debug, Clone)]
+struct DepthwiseConv {
+    channels: usize,
+    input_hw: [usize; 2],
+    output_hw: [usize; 2],
+    stride: usize,
+    pad_before: [usize; 2],
+    /// `[channel][tap]`
+    kernel: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+fn const_of(model: &TypedModel, outlet: OutletId) -> Option<Arc<Tensor>> {
+    model
+        .node(outlet.node)
+        .op_as::<Const>()
+        .map(|k| k.val().clone())
+}
+
+fn pair(v: &[usize]) -> Option<[usize; 2]> {
+    (v.len() == 2).then(|| [v[0], v[1]])
+}
+
+/// Every f32 3x3 depthwise conv (dilation 1, equal strides of 1 or 2) by node name.
+fn depthwise_convs(model: &TypedModel) -> TractResult<HashMap<String, DepthwiseConv>> {
+    let mut out = HashMap::new();
+    for node in model.nodes() {
+        let Some(conv) = node.op_as::<Conv>() else {
+            continue;
+        };
+        let spec = &conv.pool_spec;
+        let c = spec.input_channels;
+        if conv.q_params.is_some()
+            || conv.group != c
+            || spec.output_channels != c
+            || *spec.kernel_shape != [3, 3]
+            || spec.dilations().iter().any(|&d| d != 1)
+            || node.inputs.len() != 3
+        {
+            continue;
+        }
+        let strides = spec.strides();
+        if strides.len() != 2 || strides[0] != strides[1] || !(1..=2).contains(&strides[0]) {
+            continue;
+        }
+        let input = model.outlet_fact(node.inputs[0])?;
+        let (Some(in_shape), Some(out_shape)) = (
+            input.shape.as_concrete(),
+            node.outputs[0].fact.shape.as_concrete(),
+        ) else {
+            continue;
+        };
+        if input.datum_type != f32::datum_type() {
+            continue;
+        }
+        let in_ds = spec.data_format.shape(in_shape.to_vec())?;
+        let out_ds = spec.data_format.shape(out_shape.to_vec())?;
+        if in_ds.n().is_some_and(|&n| n != 1) {
+            continue;
+        }
+        let (Some(input_hw), Some(output_hw)) = (pair(in_ds.hw_dims()), pair(out_ds.hw_dims()))
+        else {
+            continue;
+        };
+        let padding = spec.computed_padding(&input_hw);
+        let pad_before = [padding[0].pad_before, padding[1].pad_before];
+        let (Some(kernel), Some(bias)) = (
+            const_of(model, node.inputs[1]),
+            const_of(model, node.inputs[2]),
+        ) else {
+            continue;
+        };
+        if kernel.datum_type() != f32::datum_type() || kernel.len() != 9 * c {
+            continue;
+        }
+        let k = kernel.to_plain_array_view::<f32>()?;
+        let k = k.into_dimensionality::<tract_ndarray::Ix4>()?;
+        let weights = (0..c)
+            .flat_map(|ch| (0..9).map(move |tap| (ch, tap / 3, tap % 3)))
+            .map(|(ch, ky, kx)| match conv.kernel_fmt {
+                KernelFormat::OIHW => k[[ch, 0, ky, kx]],
+                KernelFormat::HWIO => k[[ky, kx, 0, ch]],
+                KernelFormat::OHWI => k[[ch, ky, kx, 0]],
+            })
+            .collect();
+        let bias = bias.cast_to::<f32>()?;
+        let bias = bias.try_as_plain_ram()?.as_slice::<f32>()?;
+        let bias = match bias.len() {
+            1 => vec![bias[0]; c],
+            n if n == c => bias.to_vec(),
+            _ => continue,
+        };
+        let dw = DepthwiseConv {
+            channels: c,
+            input_hw,
+            output_hw,
+            stride: strides[0],
+            pad_before,
+            kernel: weights,
+            bias,
+        };
+        if dw_geometry(&dw, Layout::Chw).check().is_ok() {
+            out.insert(node.name.clone(), dw);
+        }
+    }
+    Ok(out)
+}
+
+fn dw_geometry(dw: &DepthwiseConv, layout: Layout) -> Geometry {
+    Geometry {
+        layout,
+        channels: dw.channels,
+        input_hw: dw.input_hw,
+        output_hw: dw.output_hw,
+        stride: dw.stride,
+        pad_before: dw.pad_before,
+    }
+}
+
+/// Which layouts a data tensor of `shape` holding `c` x `hw` may have: `[chw, hwc]`.
+fn layouts_of(shape: &[usize], c: usize, [h, w]: [usize; 2]) -> [bool; 2] {
+    let s = match shape {
+        [1, rest @ ..] if rest.len() == 3 => rest,
+        s if s.len() == 3 => s,
+        _ => return [false; 2],
+    };
+    [s == [c, h, w], s == [h, w, c]]
+}
+
+/// The layout of tract's depthwise node: from its data shapes, or where they cannot tell (C, H
+/// and W all equal) from the kernel tract prepared: `[C, 1, 9]` for CHW, `[1, 9, C]` for HWC.
+fn layout_of(
+    input: &[usize],
+    output: &[usize],
+    kernel: Option<&[usize]>,
+    dw: &DepthwiseConv,
+) -> Option<Layout> {
+    let i = layouts_of(input, dw.channels, dw.input_hw);
+    let o = layouts_of(output, dw.channels, dw.output_hw);
+    let fits = [i[0] && o[0], i[1] && o[1]];
+    let by_kernel = kernel.and_then(|k| match (k.first(), k.last()) {
+        _ if dw.channels == 9 => None,
+        (Some(&c), Some(9)) if c == dw.channels => Some(Layout::Chw),
+        (_, Some(&c)) if c == dw.channels => Some(Layout::Hwc),
+        _ => None,
+    });
+    match fits {
+        [true, false] => Some(Layout::Chw),
+        [false, true] => Some(Layout::Hwc),
+        [true, true] => by_kernel,
+        _ => None,
+    }
+}
+
+/// `(lo, hi)` if `node` is tract's fused clamp: `min(max(x, lo), hi)` on its first input.
+fn clamp_of(model: &TypedModel, node: &TypedNode) -> Option<(f32, f32)> {
+    let chain = node.op_as::<OptBinChain>()?;
+    if chain.steps.len() != 2
+        || !chain.steps[0].binop.is::<Max>()
+        || !chain.steps[1].binop.is::<Min>()
+        || node.inputs.len() != 3
+    {
+        return None;
+    }
+    let scalar = |outlet| {
+        let t = const_of(model, outlet)?;
+        (t.len() == 1 && t.datum_type() == f32::datum_type())
+            .then(|| {
+                t.try_as_plain_ram()
+                    .ok()?
+                    .as_slice::<f32>()
+                    .ok()
+                    .map(|v| v[0])
+            })
+            .flatten()
+    };
+    Some((scalar(node.inputs[1])?, scalar(node.inputs[2])?))
+}
+
+fn replace_depthwise(
+    model: &mut TypedModel,
+    convs: &HashMap<String, DepthwiseConv>,
+    clamps: &mut usize,
+) -> TractResult<usize> {
+    let mut n = 0;
+    for id in model.eval_order()? {
+        let node = model.node(id);
+        if node.op().name() != "DepthWiseConv" || node.inputs.is_empty() {
+            continue;
+        }
+        let Some(dw) = convs.get(&node.name) else {
+            continue;
+        };
+        let input = model.outlet_fact(node.inputs[0])?;
+        let (Some(in_shape), Some(out_shape)) = (
+            input.shape.as_concrete(),
+            node.outputs[0].fact.shape.as_concrete(),
+        ) else {
+            continue;
+        };
+        let kernel_shape = node
+            .inputs
+            .get(1)
+            .and_then(|&k| const_of(model, k))
+            .map(|k| k.shape().to_vec());
+        let Some(layout) = layout_of(in_shape, out_shape, kernel_shape.as_deref(), dw) else {
+            continue;
+        };
+        if input.datum_type != f32::datum_type() {
+            continue;
+        }
+        let kernel = match layout {
+            Layout::Chw => dw.kernel.clone(),
+            // [tap][channel]
+            Layout::Hwc => (0..9 * dw.channels)
+                .map(|i| dw.kernel[(i % dw.channels) * 9 + i / dw.channels])
+                .collect(),
+        };
+        // the clamp that follows, if it is this conv's only consumer
+        let succs = model.outlet_successors(OutletId::new(id, 0));
+        let clamp_node = (succs.len() == 1 && !model.outputs.contains(&OutletId::new(id, 0)))
+            .then(|| model.node(succs[0].node))
+            .filter(|s| s.inputs[0] == OutletId::new(id, 0))
+            .and_then(|s| clamp_of(model, s).map(|c| (s.id, c)));
+        let op = Depthwise3x3::new(
+            dw_geometry(dw, layout),
+            kernel,
+            dw.bias.clone(),
+            clamp_node.map(|c| c.1),
+        )?;
+        let replaced = clamp_node.map_or(id, |c| c.0);
+        let mut patch = TypedModelPatch::default();
+        let tap = patch.tap_model(model, node.inputs[0])?;
+        let out = patch.wire_node(&node.name, op, &[tap])?;
+        patch.shunt_outside(model, OutletId::new(replaced, 0), out[0])?;
+        patch.apply(model)?;
+        n += 1;
+        *clamps += usize::from(clamp_node.is_some());
+    }
+    Ok(n)
+}
+
+fn replace_resizes(model: &mut TypedModel) -> TractResult<usize> {
+    let mut n = 0;
+    for id in model.eval_order()? {
+        let node = model.node(id);
+        let Some(resize) = node.op_as::<Resize>() else {
+            continue;
+        };
+        if resize.interpolator != Interpolator::Linear
+            || resize.coord_transformer != CoordTransformer::HalfPixel
+        {
+            continue;
+        }
+        let input = model.outlet_fact(node.inputs[0])?;
+        let (Some(i), Some(o)) = (
+            input.shape.as_concrete(),
+            node.outputs[0].fact.shape.as_concrete(),
+        ) else {
+            continue;
+        };
+        let r = i.len();
+        let doubled = r >= 2
+            && o.len() == r
+            && i[..r - 2] == o[..r - 2]
+            && o[r - 2] == 2 * i[r - 2]
+            && o[r - 1] == 2 * i[r - 1];
+        if !doubled || input.datum_type != f32::datum_type() {
+            continue;
+        }
+        let patch = TypedModelPatch::replace_single_op(model, node, &node.inputs[..1], Bilinear2x)?;
+        patch.apply(model)?;
+        n += 1;
+    }
+    Ok(n)
+}

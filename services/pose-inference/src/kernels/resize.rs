@@ -1,0 +1,129 @@
+//! 2x bilinear upsampling of the last two axes, ONNX `Resize` with `mode=linear`,
+//! `coordinate_transformation_mode=half_pixel`, scales 2 (MoveNet's FPN).
+//!
+//! With half-pixel centres every output sample sits a quarter of an input pixel from its two
+//! nearest inputs, so the weights are fixed at 0.25 / 0.75 and the edge samples clamp to the
+//! border: out[2j] = 0.25 in[j-1] + 0.75 in[j], out[2j+1] = 0.75 in[j] + 0.25 in[j+1]. The 2-D
+//! weights are the product of the 1-D ones, so the rows are blended first, then the columns.
+
+use std::cell::RefCell;
+
+use tract_onnx::prelude::*;
+use tract_onnx::tract_core::internal::*;
+
+/// `[..., H, W] -> [..., 2H, 2W]`, f32, the leading axes taken as independent planes.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct Bilinear2x;
+
+thread_local! {
+    static ROW: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Upsamples `planes` planes of `h` x `w` from `x` into `y` (`planes` x `2h` x `2w`).
+pub fn bilinear2x(x: &[f32], planes: usize, h: usize, w: usize, y: &mut [f32]) {
+    ROW.with_borrow_mut(|row| {
+        row.resize(w, 0.0);
+        for p in 0..planes {
+            let src = &x[p * h * w..][..h * w];
+            let dst = &mut y[p * 4 * h * w..][..4 * h * w];
+            for i in 0..h {
+                let above = &src[i.saturating_sub(1) * w..][..w];
+                let here = &src[i * w..][..w];
+                let below = &src[(i + 1).min(h - 1) * w..][..w];
+                for (n, near) in [above, below].into_iter().enumerate() {
+                    blend(row, near, here);
+                    let out_row = 2 * i + n;
+                    widen(row, &mut dst[out_row * 2 * w..][..2 * w]);
+                }
+            }
+        }
+    });
+}
+
+/// `row = 0.25 near + 0.75 here`
+#[inline(always)]
+fn blend(row: &mut [f32], near: &[f32], here: &[f32]) {
+    let n = row.len();
+    let (near, here) = (&near[..n], &here[..n]);
+    for j in 0..n {
+        row[j] = 0.25 * near[j] + 0.75 * here[j];
+    }
+}
+
+/// One output row of `2 * row.len()` from a blended input row.
+#[inline(always)]
+fn widen(row: &[f32], out: &mut [f32]) {
+    let w = row.len();
+    out[0] = row[0];
+    out[2 * w - 1] = row[w - 1];
+    for j in 1..w {
+        // out[2j - 1] and out[2j] sit between row[j - 1] and row[j]
+        let (l, r) = (row[j - 1], row[j]);
+        out[2 * j - 1] = 0.75 * l + 0.25 * r;
+        out[2 * j] = 0.25 * l + 0.75 * r;
+    }
+}
+
+impl Bilinear2x {
+    fn output_shape(shape: &[usize]) -> TractResult<TVec<usize>> {
+        ensure!(
+            shape.len() >= 2,
+            "Bilinear2x needs [.., H, W], got {shape:?}"
+        );
+        let mut out: TVec<usize> = shape.into();
+        let r = out.len();
+        out[r - 2] *= 2;
+        out[r - 1] *= 2;
+        Ok(out)
+    }
+}
+
+impl Op for Bilinear2x {
+    fn name(&self) -> StaticName {
+        "RefsenseBilinear2x".into()
+    }
+
+    fn validation(&self) -> Validation {
+        Validation::Rounding
+    }
+
+    op_as_typed_op!();
+}
+
+impl EvalOp for Bilinear2x {
+    op_out_of_plan!();
+
+    fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+        let input = args_1!(inputs);
+        let shape = input.shape();
+        let out_shape = Self::output_shape(shape)?;
+        let r = shape.len();
+        let (h, w) = (shape[r - 2], shape[r - 1]);
+        let planes = shape[..r - 2].iter().product();
+        // SAFETY: `bilinear2x` writes every output element.
+        let mut output = unsafe { Tensor::uninitialized::<f32>(&out_shape)? };
+        if h > 0 && w > 0 {
+            bilinear2x(
+                input.try_as_plain_ram()?.as_slice::<f32>()?,
+                planes,
+                h,
+                w,
+                output.try_as_plain_ram_mut()?.as_slice_mut::<f32>()?,
+            );
+        }
+        Ok(tvec!(output.into_tvalue()))
+    }
+}
+
+impl TypedOp for Bilinear2x {
+    fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
+        ensure!(inputs.len() == 1 && inputs[0].datum_type == f32::datum_type());
+        let shape = inputs[0]
+            .shape
+            .as_concrete()
+            .context("RefsenseBilinear2x needs a concrete input shape")?;
+        Ok(tvec!(f32::fact(Self::output_shape(shape)?)))
+    }
+
+    as_op!();
+}
