@@ -375,3 +375,159 @@ impl TypedOp for Depthwise3x3 {
 
     as_op!();
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Direct 3x3 depthwise conv, zero outside the input.
+    fn naive(
+        g: &Geometry,
+        x: &[f32],
+        k_ct: &[f32],
+        b: &[f32],
+        clamp: Option<(f32, f32)>,
+    ) -> Vec<f32> {
+        let c = g.channels;
+        let ([h, w], [oh, ow]) = (g.input_hw, g.output_hw);
+        let at = |ch: usize, r: usize, col: usize| match g.layout {
+            Layout::Chw => (ch * h + r) * w + col,
+            Layout::Hwc => (r * w + col) * c + ch,
+        };
+        let out_at = |ch: usize, r: usize, col: usize| match g.layout {
+            Layout::Chw => (ch * oh + r) * ow + col,
+            Layout::Hwc => (r * ow + col) * c + ch,
+        };
+        let mut y = vec![0.0; c * oh * ow];
+        for ch in 0..c {
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    let mut acc = f64::from(b[ch]);
+                    for ky in 0..3 {
+                        for kx in 0..3 {
+                            let r = (oy * g.stride + ky) as isize - g.pad_before[0] as isize;
+                            let col = (ox * g.stride + kx) as isize - g.pad_before[1] as isize;
+                            if r < 0 || col < 0 || r >= h as isize || col >= w as isize {
+                                continue;
+                            }
+                            let v = x[at(ch, r as usize, col as usize)];
+                            acc += f64::from(k_ct[ch * 9 + ky * 3 + kx]) * f64::from(v);
+                        }
+                    }
+                    let mut v = acc as f32;
+                    if let Some((lo, hi)) = clamp {
+                        v = v.max(lo).min(hi);
+                    }
+                    y[out_at(ch, oy, ox)] = v;
+                }
+            }
+        }
+        y
+    }
+
+    fn values(n: usize, seed: f32) -> Vec<f32> {
+        (0..n)
+            .map(|i| ((i as f32 + seed) * 0.731).sin() * 2.5)
+            .collect()
+    }
+
+    /// Every geometry both builds (portable and, where the CPU has it, AVX2+FMA) against the
+    /// direct conv: strides 1 and 2, odd and even sizes, non-square planes, 0-2 padding before,
+    /// channel counts that are and are not multiples of 8, with and without the clamp.
+    #[test]
+    fn both_builds_match_the_direct_conv() {
+        let mut cases = 0;
+        for layout in [Layout::Chw, Layout::Hwc] {
+            for stride in [1, 2] {
+                for (h, w) in [(1, 1), (2, 3), (5, 7), (6, 6), (9, 4), (16, 11)] {
+                    for pad in [[0, 0], [1, 1], [0, 1], [2, 1]] {
+                        for c in [1, 3, 8, 13] {
+                            // output size with pad `pad` before and enough after (SAME-like)
+                            let out = |n: usize, p: usize| (n + p).div_ceil(stride);
+                            let g = Geometry {
+                                layout,
+                                channels: c,
+                                input_hw: [h, w],
+                                output_hw: [out(h, pad[0]), out(w, pad[1])],
+                                stride,
+                                pad_before: pad,
+                            };
+                            if g.check().is_err() {
+                                continue;
+                            }
+                            let x = values(c * h * w, 0.3);
+                            let k_ct = values(9 * c, 7.0);
+                            let b = values(c, 11.0);
+                            for clamp in [None, Some((0.0, 1.5))] {
+                                let want = naive(&g, &x, &k_ct, &b, clamp);
+                                let kernel = match layout {
+                                    Layout::Chw => k_ct.clone(),
+                                    Layout::Hwc => {
+                                        (0..9 * c).map(|i| k_ct[(i % c) * 9 + i / c]).collect()
+                                    }
+                                };
+                                let args = Args {
+                                    g: &g,
+                                    x: &x,
+                                    kernel: &kernel,
+                                    bias: &b,
+                                    clamp,
+                                };
+                                let mut scratch = (vec![7.0; 3], vec![-1.0; 5]);
+                                let mut got = vec![f32::NAN; want.len()];
+                                run_layout::<false>(&args, &mut got, &mut scratch);
+                                assert_close(&got, &want, &format!("portable {g:?} {clamp:?}"));
+                                #[cfg(target_arch = "x86_64")]
+                                if std::arch::is_x86_feature_detected!("avx2")
+                                    && std::arch::is_x86_feature_detected!("fma")
+                                {
+                                    got.fill(f32::NAN);
+                                    // SAFETY: checked just above
+                                    unsafe { dispatch_avx2_fma(&args, &mut got, &mut scratch) };
+                                    assert_close(&got, &want, &format!("avx2 {g:?} {clamp:?}"));
+                                }
+                                cases += 1;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(cases > 300, "{cases} cases");
+    }
+
+    fn assert_close(got: &[f32], want: &[f32], what: &str) {
+        for (i, (g, w)) in got.iter().zip(want).enumerate() {
+            assert!(
+                (g - w).abs() <= 1e-5 * (1.0 + w.abs()),
+                "{what}: [{i}] {g} vs {w}"
+            );
+        }
+    }
+
+    #[test]
+    fn geometry_outside_the_kernel_is_refused() {
+        let g = Geometry {
+            layout: Layout::Chw,
+            channels: 4,
+            input_hw: [8, 8],
+            output_hw: [8, 8],
+            stride: 3,
+            pad_before: [1, 1],
+        };
+        assert!(g.check().is_err());
+        let g = Geometry {
+            stride: 1,
+            output_hw: [12, 8],
+            ..g
+        };
+        assert!(g.check().is_err());
+        let g = Geometry {
+            output_hw: [8, 8],
+            ..g
+        };
+        assert!(g.check().is_ok());
+        assert!(Depthwise3x3::new(g, vec![0.0; 35], vec![0.0; 4], None).is_err());
+        assert!(Depthwise3x3::new(g, vec![0.0; 36], vec![0.0; 3], None).is_err());
+    }
+}

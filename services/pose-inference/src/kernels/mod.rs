@@ -278,29 +278,62 @@ fn layout_of(
     }
 }
 
-/// `(lo, hi)` if `node` is tract's fused clamp: `min(max(x, lo), hi)` on its first input.
-fn clamp_of(model: &TypedModel, node: &TypedNode) -> Option<(f32, f32)> {
-    let chain = node.op_as::<OptBinChain>()?;
-    if chain.steps.len() != 2
-        || !chain.steps[0].binop.is::<Max>()
-        || !chain.steps[1].binop.is::<Min>()
-        || node.inputs.len() != 3
-    {
+/// The single-element f32 constant at `outlet`, if it is one.
+fn scalar_const(model: &TypedModel, outlet: OutletId) -> Option<f32> {
+    let t = const_of(model, outlet)?;
+    if t.len() != 1 || t.datum_type() != f32::datum_type() {
         return None;
     }
-    let scalar = |outlet| {
-        let t = const_of(model, outlet)?;
-        (t.len() == 1 && t.datum_type() == f32::datum_type())
-            .then(|| {
-                t.try_as_plain_ram()
-                    .ok()?
-                    .as_slice::<f32>()
-                    .ok()
-                    .map(|v| v[0])
-            })
-            .flatten()
+    t.try_as_plain_ram()
+        .ok()?
+        .as_slice::<f32>()
+        .ok()
+        .map(|v| v[0])
+}
+
+/// The only consumer of `outlet`, reading it as its first input, if `outlet` is not a model
+/// output.
+fn only_consumer(model: &TypedModel, outlet: OutletId) -> Option<&TypedNode> {
+    let succs = model.outlet_successors(outlet);
+    if succs.len() != 1 || succs[0].slot != 0 || model.outputs.contains(&outlet) {
+        return None;
+    }
+    Some(model.node(succs[0].node))
+}
+
+/// A clamp `min(max(x, lo), hi)` consuming `outlet`: `(lo, hi, the node whose output is the
+/// clamped value)`. tract runs it as one `OptBinChain` on large tensors, as a `Max` node and a
+/// `Min` node on small ones.
+fn clamp_after(model: &TypedModel, outlet: OutletId) -> Option<(f32, f32, usize)> {
+    let node = only_consumer(model, outlet)?;
+    if let Some(chain) = node.op_as::<OptBinChain>() {
+        let max_min = chain.steps.len() == 2
+            && chain.steps[0].binop.is::<Max>()
+            && chain.steps[1].binop.is::<Min>()
+            && node.inputs.len() == 3;
+        if !max_min {
+            return None;
+        }
+        let lo = scalar_const(model, node.inputs[1])?;
+        let hi = scalar_const(model, node.inputs[2])?;
+        return Some((lo, hi, node.id));
+    }
+    let is = |n: &TypedNode, max: bool| {
+        n.op_as::<TypedBinOp>().is_some_and(|op| {
+            if max {
+                op.0.is::<Max>()
+            } else {
+                op.0.is::<Min>()
+            }
+        }) && n.inputs.len() == 2
     };
-    Some((scalar(node.inputs[1])?, scalar(node.inputs[2])?))
+    if !is(node, true) {
+        return None;
+    }
+    let lo = scalar_const(model, node.inputs[1])?;
+    let min_node = only_consumer(model, OutletId::new(node.id, 0)).filter(|n| is(n, false))?;
+    let hi = scalar_const(model, min_node.inputs[1])?;
+    Some((lo, hi, min_node.id))
 }
 
 fn replace_depthwise(
@@ -343,25 +376,21 @@ fn replace_depthwise(
                 .collect(),
         };
         // the clamp that follows, if it is this conv's only consumer
-        let succs = model.outlet_successors(OutletId::new(id, 0));
-        let clamp_node = (succs.len() == 1 && !model.outputs.contains(&OutletId::new(id, 0)))
-            .then(|| model.node(succs[0].node))
-            .filter(|s| s.inputs[0] == OutletId::new(id, 0))
-            .and_then(|s| clamp_of(model, s).map(|c| (s.id, c)));
+        let clamp = clamp_after(model, OutletId::new(id, 0));
         let op = Depthwise3x3::new(
             dw_geometry(dw, layout),
             kernel,
             dw.bias.clone(),
-            clamp_node.map(|c| c.1),
+            clamp.map(|(lo, hi, _)| (lo, hi)),
         )?;
-        let replaced = clamp_node.map_or(id, |c| c.0);
+        let replaced = clamp.map_or(id, |c| c.2);
         let mut patch = TypedModelPatch::default();
         let tap = patch.tap_model(model, node.inputs[0])?;
         let out = patch.wire_node(&node.name, op, &[tap])?;
         patch.shunt_outside(model, OutletId::new(replaced, 0), out[0])?;
         patch.apply(model)?;
         n += 1;
-        *clamps += usize::from(clamp_node.is_some());
+        *clamps += usize::from(clamp.is_some());
     }
     Ok(n)
 }

@@ -127,3 +127,60 @@ impl TypedOp for Bilinear2x {
 
     as_op!();
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// ONNX `Resize` linear, half_pixel, scale 2, from its definition.
+    fn naive(x: &[f32], h: usize, w: usize) -> Vec<f32> {
+        let coord = |o: usize, n: usize| {
+            let c = ((o as f32 + 0.5) / 2.0 - 0.5).clamp(0.0, (n - 1) as f32);
+            let i0 = c.floor() as usize;
+            (i0, (i0 + 1).min(n - 1), c - i0 as f32)
+        };
+        let mut y = vec![0.0; 4 * h * w];
+        for oy in 0..2 * h {
+            let (y0, y1, fy) = coord(oy, h);
+            for ox in 0..2 * w {
+                let (x0, x1, fx) = coord(ox, w);
+                let at = |r: usize, c: usize| x[r * w + c];
+                let top = at(y0, x0) * (1.0 - fx) + at(y0, x1) * fx;
+                let bottom = at(y1, x0) * (1.0 - fx) + at(y1, x1) * fx;
+                y[oy * 2 * w + ox] = top * (1.0 - fy) + bottom * fy;
+            }
+        }
+        y
+    }
+
+    #[test]
+    fn matches_the_onnx_definition() {
+        for (planes, h, w) in [
+            (1, 1, 1),
+            (2, 1, 5),
+            (3, 4, 1),
+            (2, 6, 6),
+            (1, 7, 3),
+            (4, 12, 9),
+        ] {
+            let x: Vec<f32> = (0..planes * h * w)
+                .map(|i| (i as f32 * 0.37).sin() * 4.0)
+                .collect();
+            let mut y = vec![f32::NAN; planes * 4 * h * w];
+            bilinear2x(&x, planes, h, w, &mut y);
+            for p in 0..planes {
+                let want = naive(&x[p * h * w..][..h * w], h, w);
+                for (i, (g, w)) in y[p * 4 * h * w..][..want.len()]
+                    .iter()
+                    .zip(&want)
+                    .enumerate()
+                {
+                    assert!(
+                        (g - w).abs() < 1e-5,
+                        "{planes}x{h}x{w} plane {p} [{i}]: {g} vs {w}"
+                    );
+                }
+            }
+        }
+    }
+}
