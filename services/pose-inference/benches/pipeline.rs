@@ -1,6 +1,7 @@
 //! Per-frame cost on one thread, in one run: crop + YUYV->RGB + letterbox, MoveNet, features,
 //! classifier, and the total; plus MoveNet's preparation on the whole letterboxed 640x480 frame
-//! vs the paper's referee region. The frame is a real photo (pose2sim, scaled into a 640x480
+//! vs the paper's referee region, and MoveNet / the total with tract's own kernels instead of
+//! refsense's (`kernels`), side by side in the same run. The frame is a real photo (pose2sim, scaled into a 640x480
 //! NAO-sized YUYV frame).
 
 use std::hint::black_box;
@@ -10,6 +11,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use image::RgbImage;
 use pose_inference::features;
 use pose_inference::frame::{FrameView, Roi, rgb_to_yuyv};
+use pose_inference::kernels::Kernels;
 use pose_inference::pipeline::PosePipeline;
 use pose_inference::{GESTURE_MODEL, MOVENET_MODEL, load_image};
 use refsense_msgs::PixelFormat;
@@ -34,6 +36,10 @@ fn nao_frame() -> Vec<u8> {
 
 fn bench(c: &mut Criterion) {
     let mut p = PosePipeline::load(&repo(MOVENET_MODEL), &repo(GESTURE_MODEL)).unwrap();
+    let mut tract =
+        PosePipeline::load_with(&repo(MOVENET_MODEL), &repo(GESTURE_MODEL), Kernels::Tract)
+            .unwrap();
+    eprintln!("refsense kernels for {}", p.movenet.replaced());
     let data = nao_frame();
     let frame = FrameView::new(PixelFormat::Yuyv, 640, 480, 1280, &data).unwrap();
     let paper = Roi::paper(640, 480);
@@ -63,6 +69,10 @@ fn bench(c: &mut Criterion) {
     g.bench_function("2_movenet", |b| {
         b.iter(|| black_box(p.keypoints(&lb).unwrap()))
     });
+    tract.prepare(&frame, paper);
+    g.bench_function("2b_movenet_tract_kernels", |b| {
+        b.iter(|| black_box(tract.keypoints(&lb).unwrap()))
+    });
     g.bench_function("3_features", |b| {
         b.iter(|| black_box(features::compute(black_box(&kp))))
     });
@@ -74,6 +84,9 @@ fn bench(c: &mut Criterion) {
     });
     g.bench_function("5b_total_full_frame", |b| {
         b.iter(|| black_box(p.process(&frame, black_box(full)).unwrap()))
+    });
+    g.bench_function("5c_total_roi_tract_kernels", |b| {
+        b.iter(|| black_box(tract.process(&frame, black_box(paper)).unwrap()))
     });
     g.finish();
 }

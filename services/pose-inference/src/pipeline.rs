@@ -10,6 +10,7 @@ use refsense_msgs::{Gesture, KeypointSet};
 use crate::classifier::{self, GestureMlp, Probabilities};
 use crate::features::{self, Features, Keypoints};
 use crate::frame::{FrameView, INPUT_BYTES, Letterbox, Roi};
+use crate::kernels::Kernels;
 use crate::movenet::{MoveNet, RawKeypoints};
 
 /// The per-frame result.
@@ -68,8 +69,17 @@ impl core::fmt::Debug for PosePipeline {
 
 impl PosePipeline {
     pub fn load(movenet: &Path, gesture_mlp: &Path) -> anyhow::Result<PosePipeline> {
+        PosePipeline::load_with(movenet, gesture_mlp, Kernels::Refsense)
+    }
+
+    /// [`PosePipeline::load`] with a choice of MoveNet's kernels (for the benchmark).
+    pub fn load_with(
+        movenet: &Path,
+        gesture_mlp: &Path,
+        kernels: Kernels,
+    ) -> anyhow::Result<PosePipeline> {
         Ok(PosePipeline {
-            movenet: MoveNet::load(movenet)?,
+            movenet: MoveNet::load_with(movenet, kernels)?,
             mlp: GestureMlp::load(gesture_mlp)?,
             crop: RgbImage::new(1, 1),
             input: Box::new([0; INPUT_BYTES]),
