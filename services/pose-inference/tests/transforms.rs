@@ -176,6 +176,60 @@ fn a_marked_pixel_lands_where_the_letterbox_says() {
     );
 }
 
+/// The letterbox's own triangle resize gives `image`'s `resize(.., FilterType::Triangle)` byte
+/// for byte, pasted where the letterbox says: down- and upscaling, odd sizes, a 1-pixel side.
+#[test]
+fn letterbox_resize_is_image_crates_triangle_filter_byte_for_byte() {
+    let photo = pose_inference::load_image(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../models/movenet/testdata/pose2sim_cam01_f010.png"),
+    )
+    .unwrap();
+    let sizes = [
+        (160, 240),
+        (640, 480),
+        (97, 301),
+        (192, 192),
+        (50, 70),
+        (1, 33),
+        (250, 3),
+    ];
+    let crops = sizes.iter().map(|&(w, h)| test_image(w, h)).chain([
+        photo.clone(),
+        image::imageops::crop_imm(&photo, 13, 7, 151, 229).to_image(),
+    ]);
+    for crop in crops {
+        let (w, h) = crop.dimensions();
+        let lb = Letterbox::new(Roi {
+            x: 0,
+            y: 0,
+            width: w,
+            height: h,
+        });
+        let mut got = [0u8; INPUT_BYTES];
+        lb.apply(&crop, &mut got);
+        let resized = image::imageops::resize(
+            &crop,
+            lb.resized_w,
+            lb.resized_h,
+            image::imageops::FilterType::Triangle,
+        );
+        let mut want = RgbImage::new(INPUT_SIDE as u32, INPUT_SIDE as u32);
+        image::imageops::overlay(
+            &mut want,
+            &resized,
+            i64::from(lb.pad_x),
+            i64::from(lb.pad_y),
+        );
+        let differing = got
+            .iter()
+            .zip(want.as_raw())
+            .filter(|(a, b)| a != b)
+            .count();
+        assert_eq!(differing, 0, "{w}x{h}: {differing} bytes differ");
+    }
+}
+
 #[test]
 fn roi_parsing_and_clamping() {
     assert_eq!(
