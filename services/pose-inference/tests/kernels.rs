@@ -1,30 +1,20 @@
 //! refsense's kernels in tract's plan give tract's own answers: on MoveNet and the real
 //! reference frames, and on small models built from tract's Conv and Resize ops.
 
-use std::path::{Path, PathBuf};
+mod common;
 
+use common::{max_abs, repo};
 use pose_inference::frame::INPUT_BYTES;
 use pose_inference::kernels::{Kernels, Replaced, optimize};
 use pose_inference::movenet::MoveNet;
 use pose_inference::{MOVENET_MODEL, load_image};
 use tract_onnx::prelude::*;
+use tract_onnx::tract_core::ops::change_axes::wire_with_rank_broadcast;
 use tract_onnx::tract_core::ops::cnn::{Conv, KernelFormat, PaddingSpec, PoolSpec};
 use tract_onnx::tract_core::ops::math::{max, min};
 use tract_onnx::tract_core::ops::nn::{
     CoordTransformer, DataFormat, Interpolator, Nearest, Resize,
 };
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn max_abs(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
-}
 
 #[test]
 fn movenet_with_refsense_kernels_gives_tracts_keypoints_on_real_frames() {
@@ -145,20 +135,9 @@ fn depthwise_model(
     if relu6 {
         let lo = model.add_const("lo", tensor0(0f32)).unwrap();
         let hi = model.add_const("hi", tensor0(6f32)).unwrap();
-        y = tract_onnx::tract_core::ops::change_axes::wire_with_rank_broadcast(
-            "relu6.max",
-            &mut model,
-            max(),
-            &[y[0], lo],
-        )
-        .unwrap();
-        y = tract_onnx::tract_core::ops::change_axes::wire_with_rank_broadcast(
-            "relu6.min",
-            &mut model,
-            min(),
-            &[y[0], hi],
-        )
-        .unwrap();
+        for (name, op, bound) in [("relu6.max", max(), lo), ("relu6.min", min(), hi)] {
+            y = wire_with_rank_broadcast(name, &mut model, op, &[y[0], bound]).unwrap();
+        }
     }
     model.select_output_outlets(&y).unwrap();
     let input = Tensor::from_shape(&shape, &values(shape.iter().product(), 0.5)).unwrap();

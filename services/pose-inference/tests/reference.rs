@@ -1,7 +1,8 @@
 //! tract vs the reference outputs shipped with the models (ONNX Runtime on the same files).
 
-use std::path::{Path, PathBuf};
+mod common;
 
+use common::{max_abs, repo};
 use pose_inference::classifier::{self, GestureMlp};
 use pose_inference::features::{self, Keypoints};
 use pose_inference::frame::{FrameView, INPUT_BYTES, Letterbox, Roi};
@@ -9,10 +10,6 @@ use pose_inference::movenet::MoveNet;
 use pose_inference::pipeline::PosePipeline;
 use pose_inference::{GESTURE_MODEL, MOVENET_MODEL, load_image};
 use serde_json::Value;
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 fn json(rel: &str) -> Value {
     let text = std::fs::read_to_string(repo().join(rel)).unwrap();
@@ -34,14 +31,6 @@ fn keypoints(v: &Value) -> Keypoints {
         let r = f32s(&rows[j]);
         [r[0], r[1], r[2]]
     })
-}
-
-fn max_abs(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 #[test]

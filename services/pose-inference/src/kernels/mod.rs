@@ -147,6 +147,21 @@ fn pair(v: &[usize]) -> Option<[usize; 2]> {
     (v.len() == 2).then(|| [v[0], v[1]])
 }
 
+/// The concrete shapes of `node`'s first input and first output, if that input is f32.
+fn f32_shapes<'m>(
+    model: &'m TypedModel,
+    node: &'m TypedNode,
+) -> Option<(&'m [usize], &'m [usize])> {
+    let input = model.outlet_fact(*node.inputs.first()?).ok()?;
+    if input.datum_type != f32::datum_type() {
+        return None;
+    }
+    Some((
+        input.shape.as_concrete()?,
+        node.outputs[0].fact.shape.as_concrete()?,
+    ))
+}
+
 /// Every f32 3x3 depthwise conv (dilation 1, equal strides of 1 or 2) by node name.
 fn depthwise_convs(model: &TypedModel) -> TractResult<HashMap<String, DepthwiseConv>> {
     let mut out = HashMap::new();
@@ -169,16 +184,9 @@ fn depthwise_convs(model: &TypedModel) -> TractResult<HashMap<String, DepthwiseC
         if strides.len() != 2 || strides[0] != strides[1] || !(1..=2).contains(&strides[0]) {
             continue;
         }
-        let input = model.outlet_fact(node.inputs[0])?;
-        let (Some(in_shape), Some(out_shape)) = (
-            input.shape.as_concrete(),
-            node.outputs[0].fact.shape.as_concrete(),
-        ) else {
+        let Some((in_shape, out_shape)) = f32_shapes(model, node) else {
             continue;
         };
-        if input.datum_type != f32::datum_type() {
-            continue;
-        }
         let in_ds = spec.data_format.shape(in_shape.to_vec())?;
         let out_ds = spec.data_format.shape(out_shape.to_vec())?;
         if in_ds.n().is_some_and(|&n| n != 1) {
@@ -350,11 +358,7 @@ fn replace_depthwise(
         let Some(dw) = convs.get(&node.name) else {
             continue;
         };
-        let input = model.outlet_fact(node.inputs[0])?;
-        let (Some(in_shape), Some(out_shape)) = (
-            input.shape.as_concrete(),
-            node.outputs[0].fact.shape.as_concrete(),
-        ) else {
+        let Some((in_shape, out_shape)) = f32_shapes(model, node) else {
             continue;
         };
         let kernel_shape = node
@@ -365,9 +369,6 @@ fn replace_depthwise(
         let Some(layout) = layout_of(in_shape, out_shape, kernel_shape.as_deref(), dw) else {
             continue;
         };
-        if input.datum_type != f32::datum_type() {
-            continue;
-        }
         let kernel = match layout {
             Layout::Chw => dw.kernel.clone(),
             // [tap][channel]
@@ -407,11 +408,7 @@ fn replace_resizes(model: &mut TypedModel) -> TractResult<usize> {
         {
             continue;
         }
-        let input = model.outlet_fact(node.inputs[0])?;
-        let (Some(i), Some(o)) = (
-            input.shape.as_concrete(),
-            node.outputs[0].fact.shape.as_concrete(),
-        ) else {
+        let Some((i, o)) = f32_shapes(model, node) else {
             continue;
         };
         let r = i.len();
@@ -420,7 +417,7 @@ fn replace_resizes(model: &mut TypedModel) -> TractResult<usize> {
             && i[..r - 2] == o[..r - 2]
             && o[r - 2] == 2 * i[r - 2]
             && o[r - 1] == 2 * i[r - 1];
-        if !doubled || input.datum_type != f32::datum_type() {
+        if !doubled {
             continue;
         }
         let patch = TypedModelPatch::replace_single_op(model, node, &node.inputs[..1], Bilinear2x)?;
