@@ -21,6 +21,7 @@ fn main() -> anyhow::Result<()> {
         Some(other) => anyhow::bail!("kernels: `tract` or `refsense`, not `{other}`"),
     };
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let t_load = Instant::now();
     let (plan, replaced) = load_fixed_with(
         &root.join(MOVENET_MODEL),
         (i32::datum_type(), &[1, 192, 192, 3]),
@@ -28,7 +29,10 @@ fn main() -> anyhow::Result<()> {
         "MoveNet",
         kernels,
     )?;
-    println!("{kernels:?} kernels; refsense's for {replaced}");
+    println!(
+        "{kernels:?} kernels; refsense's for {replaced}; load + optimise {:.0} ms",
+        t_load.elapsed().as_secs_f64() * 1e3
+    );
     let img =
         image::open(root.join("models/movenet/testdata/pose2sim_cam01_f010_lb192.png"))?.to_rgb8();
     let input: Tensor = tract_ndarray::Array4::from_shape_fn((1, 192, 192, 3), |(_, y, x, c)| {
