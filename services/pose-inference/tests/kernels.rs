@@ -198,3 +198,28 @@ fn bilinear_resizes_built_from_tracts_resize_op_give_tracts_answers() {
         assert!(d < 1e-5, "{shape:?}: max abs diff {d}");
     }
 }
+
+#[test]
+fn a_uniform_constant_operand_becomes_one_element_and_nothing_else_changes() {
+    let mut model = TypedModel::default();
+    let x = model.add_source("x", f32::fact([1, 4, 5, 3])).unwrap();
+    let uniform = Tensor::from_shape(&[1, 1, 1, 3], &[0.25f32; 3]).unwrap();
+    let mixed = Tensor::from_shape(&[1, 1, 1, 3], &[0.25f32, 0.5, 0.75]).unwrap();
+    let u = model.add_const("uniform", uniform).unwrap();
+    let m = model.add_const("mixed", mixed).unwrap();
+    let y = model
+        .wire_node("scale", tract_onnx::tract_core::ops::math::mul(), &[x, u])
+        .unwrap();
+    let z = model
+        .wire_node(
+            "weigh",
+            tract_onnx::tract_core::ops::math::add(),
+            &[y[0], m],
+        )
+        .unwrap();
+    model.select_output_outlets(&z).unwrap();
+    let input = Tensor::from_shape(&[1, 4, 5, 3], &values(60, 1.0)).unwrap();
+    let (replaced, d) = both_ways(model, input);
+    assert_eq!(replaced.uniform_consts, 1, "{replaced:?}");
+    assert!(d < 1e-6, "max abs diff {d}");
+}

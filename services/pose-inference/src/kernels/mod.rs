@@ -97,12 +97,16 @@ fn scalarise_uniform_consts(model: &mut TypedModel) -> TractResult<usize> {
         let outlet = OutletId::new(id, 0);
         let succs = model.outlet_successors(outlet);
         let all_narrow = !succs.is_empty()
+            && !model.outputs.contains(&outlet)
             && succs.iter().all(|inlet| {
                 let user = model.node(inlet.node);
                 if user.op_as::<TypedBinOp>().is_none() || user.inputs.len() != 2 {
                     return false;
                 }
                 let other = user.inputs[1 - inlet.slot];
+                if other == outlet {
+                    return false;
+                }
                 match model.outlet_fact(other) {
                     Ok(f) => f.shape == user.outputs[0].fact.shape,
                     Err(_) => false,
