@@ -42,20 +42,15 @@ fn movenet_with_refsense_kernels_gives_tracts_keypoints_on_real_frames() {
     for name in frames {
         let rgb = load_image(&repo().join("models/movenet/testdata").join(name)).unwrap();
         let input: &[u8; INPUT_BYTES] = rgb.as_raw().as_slice().try_into().unwrap();
-        let a: Vec<f32> = ours
-            .infer(input)
-            .unwrap()
-            .iter()
-            .flatten()
-            .copied()
-            .collect();
-        let b: Vec<f32> = tract
-            .infer(input)
-            .unwrap()
-            .iter()
-            .flatten()
-            .copied()
-            .collect();
+        let flat = |net: &mut MoveNet| -> Vec<f32> {
+            net.infer(input)
+                .unwrap()
+                .iter()
+                .flatten()
+                .copied()
+                .collect()
+        };
+        let (a, b) = (flat(&mut ours), flat(&mut tract));
         let d = max_abs(&a, &b);
         eprintln!("{name}: refsense kernels vs tract's max abs diff {d:.2e}");
         assert!(d < 1e-4, "{name}: {d}");
