@@ -132,12 +132,24 @@ impl PixelFormat {
     }
 }
 
+/// `x.round().clamp(0.0, 255.0) as u8` for the |x| < 2^23 the colour conversions produce,
+/// without `f32::round`: on the baseline x86-64 target (no SSE4.1) that is a libm call, three per
+/// pixel, and it was most of the YUYV crop's time. Truncation plus the fraction's test is the
+/// same round-half-away-from-zero (the conversions' tests compare it on every input).
+#[inline(always)]
+fn round_to_u8(x: f32) -> u8 {
+    let t = x as i32; // toward zero
+    let frac = x - t as f32; // exact: x and t are within 1 of each other
+    let r = t + i32::from(frac >= 0.5) - i32::from(frac <= -0.5);
+    r.clamp(0, 255) as u8
+}
+
 /// YUYV frames use BT.601 full range (JFIF; what the NAO's camera and V4L2 YUYV webcams
 /// deliver). Producer and consumer must agree on it, so the conversion lives here, once.
 #[inline]
 pub fn yuv_to_rgb(y: u8, u: u8, v: u8) -> [u8; 3] {
     let (y, u, v) = (f32::from(y), f32::from(u) - 128.0, f32::from(v) - 128.0);
-    let c = |x: f32| x.round().clamp(0.0, 255.0) as u8;
+    let c = round_to_u8;
     [
         c(y + 1.402 * v),
         c(y - 0.344_136 * u - 0.714_136 * v),
@@ -149,7 +161,7 @@ pub fn yuv_to_rgb(y: u8, u: u8, v: u8) -> [u8; 3] {
 #[inline]
 pub fn rgb_to_yuv(r: u8, g: u8, b: u8) -> [u8; 3] {
     let (r, g, b) = (f32::from(r), f32::from(g), f32::from(b));
-    let c = |x: f32| x.round().clamp(0.0, 255.0) as u8;
+    let c = round_to_u8;
     [
         c(0.299 * r + 0.587 * g + 0.114 * b),
         c(-0.168_736 * r - 0.331_264 * g + 0.5 * b + 128.0),
@@ -385,6 +397,45 @@ pub struct GameStateDecision {
 mod tests {
     use super::*;
     use core::mem::{align_of, size_of};
+
+    /// The fast rounding gives `f32::round` + clamp on every input of both conversions.
+    #[test]
+    fn colour_conversions_round_as_f32_round_does_on_every_input() {
+        let c = |x: f32| x.round().clamp(0.0, 255.0) as u8;
+        for a in 0..=255u8 {
+            for b in 0..=255u8 {
+                for d in 0..=255u8 {
+                    let (y, u, v) = (f32::from(a), f32::from(b) - 128.0, f32::from(d) - 128.0);
+                    let want = [
+                        c(y + 1.402 * v),
+                        c(y - 0.344_136 * u - 0.714_136 * v),
+                        c(y + 1.772 * u),
+                    ];
+                    assert_eq!(yuv_to_rgb(a, b, d), want, "yuv {a} {b} {d}");
+                    let (r, g, bl) = (f32::from(a), f32::from(b), f32::from(d));
+                    let want = [
+                        c(0.299 * r + 0.587 * g + 0.114 * bl),
+                        c(-0.168_736 * r - 0.331_264 * g + 0.5 * bl + 128.0),
+                        c(0.5 * r - 0.418_688 * g - 0.081_312 * bl + 128.0),
+                    ];
+                    assert_eq!(rgb_to_yuv(a, b, d), want, "rgb {a} {b} {d}");
+                }
+            }
+        }
+        for x in [
+            -0.5f32,
+            -0.49999997,
+            0.49999997,
+            0.5,
+            1.5,
+            2.5,
+            254.5,
+            255.49998,
+            300.0,
+        ] {
+            assert_eq!(round_to_u8(x), c(x), "{x}");
+        }
+    }
 
     #[test]
     fn payload_sizes_are_fixed() {
