@@ -3,8 +3,8 @@
 //!
 //! The input is first copied into a zero-padded scratch plane, so every tap of the inner loop
 //! reads a plain contiguous run and the compiler vectorises it (AVX2 here, SSE on the NAO).
-//! A stride-2 conv deinterleaves each padded row into its even and odd columns, which turns the
-//! strided taps into contiguous ones too.
+//! For a stride-2 conv the padded plane is split into its four row/column-parity phases, which
+//! turns the strided taps into contiguous ones too.
 
 use std::cell::RefCell;
 
@@ -75,8 +75,8 @@ impl Geometry {
 pub struct Depthwise3x3 {
     pub geometry: Geometry,
     /// `[channel][tap]`, tap = ky * 3 + kx (CHW) or `[tap][channel]` (HWC)
-    pub kernel: Arc<Tensor>,
-    pub bias: Arc<Tensor>,
+    pub kernel: Vec<f32>,
+    pub bias: Vec<f32>,
     /// `max(lo)` then `min(hi)` on the output, if a clamp was fused.
     pub clamp: Option<(f32, f32)>,
 }
@@ -101,8 +101,8 @@ impl Depthwise3x3 {
         ensure!(bias.len() == c, "bias has {} values, want {c}", bias.len());
         Ok(Depthwise3x3 {
             geometry,
-            kernel: Arc::new(tensor1(&kernel)),
-            bias: Arc::new(tensor1(&bias)),
+            kernel,
+            bias,
             clamp,
         })
     }
@@ -111,8 +111,8 @@ impl Depthwise3x3 {
         let args = Args {
             g: &self.geometry,
             x,
-            kernel: self.kernel.try_as_plain_ram()?.as_slice::<f32>()?,
-            bias: self.bias.try_as_plain_ram()?.as_slice::<f32>()?,
+            kernel: &self.kernel,
+            bias: &self.bias,
             clamp: self.clamp,
         };
         let c = self.geometry.channels;
@@ -191,7 +191,9 @@ fn chw<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f3
     let phases = zeroed(&mut scratch.0, s * s * phase_len);
     // flat outputs: row oy at oy * qw, the last one ends at its last valid column
     let n = (oh - 1) * qw + ow;
-    let flat = zeroed(&mut scratch.1, n);
+    // every element is written before it is read: sized, not zeroed
+    scratch.1.resize(scratch.1.len().max(n), 0.0);
+    let flat = &mut scratch.1[..n];
     let offsets: [usize; 9] = core::array::from_fn(|tap| {
         let (ky, kx) = (tap / 3, tap % 3);
         ((ky % s) * s + kx % s) * phase_len + (ky / s) * qw + kx / s
@@ -334,13 +336,11 @@ impl EvalOp for Depthwise3x3 {
     op_out_of_plan!();
 
     fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
-        let input = args_1!(inputs);
-        let shape = self.output_shape(input.shape())?;
-        let x = input.try_as_plain_ram()?.as_slice::<f32>()?;
-        // SAFETY: `run` writes every element of the output.
-        let mut output = unsafe { Tensor::uninitialized::<f32>(&shape)? };
-        self.run(x, output.try_as_plain_ram_mut()?.as_slice_mut::<f32>()?)?;
-        Ok(tvec!(output.into_tvalue()))
+        super::eval_f32(
+            inputs,
+            |shape| self.output_shape(shape),
+            |x, _, y| self.run(x, y),
+        )
     }
 }
 
@@ -365,12 +365,9 @@ impl Depthwise3x3 {
 
 impl TypedOp for Depthwise3x3 {
     fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
-        ensure!(inputs.len() == 1 && inputs[0].datum_type == f32::datum_type());
-        let shape = inputs[0]
-            .shape
-            .as_concrete()
-            .context("RefsenseDepthwise3x3 needs a concrete input shape")?;
-        Ok(tvec!(f32::fact(self.output_shape(shape)?)))
+        super::f32_output_fact(inputs, "RefsenseDepthwise3x3", |shape| {
+            self.output_shape(shape)
+        })
     }
 
     as_op!();

@@ -94,35 +94,20 @@ impl EvalOp for Bilinear2x {
     op_out_of_plan!();
 
     fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
-        let input = args_1!(inputs);
-        let shape = input.shape();
-        let out_shape = Self::output_shape(shape)?;
-        let r = shape.len();
-        let (h, w) = (shape[r - 2], shape[r - 1]);
-        let planes = shape[..r - 2].iter().product();
-        // SAFETY: `bilinear2x` writes every output element.
-        let mut output = unsafe { Tensor::uninitialized::<f32>(&out_shape)? };
-        if h > 0 && w > 0 {
-            bilinear2x(
-                input.try_as_plain_ram()?.as_slice::<f32>()?,
-                planes,
-                h,
-                w,
-                output.try_as_plain_ram_mut()?.as_slice_mut::<f32>()?,
-            );
-        }
-        Ok(tvec!(output.into_tvalue()))
+        super::eval_f32(inputs, Self::output_shape, |x, shape, y| {
+            let r = shape.len();
+            let (h, w) = (shape[r - 2], shape[r - 1]);
+            if h > 0 && w > 0 {
+                bilinear2x(x, shape[..r - 2].iter().product(), h, w, y);
+            }
+            Ok(())
+        })
     }
 }
 
 impl TypedOp for Bilinear2x {
     fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
-        ensure!(inputs.len() == 1 && inputs[0].datum_type == f32::datum_type());
-        let shape = inputs[0]
-            .shape
-            .as_concrete()
-            .context("RefsenseBilinear2x needs a concrete input shape")?;
-        Ok(tvec!(f32::fact(Self::output_shape(shape)?)))
+        super::f32_output_fact(inputs, "RefsenseBilinear2x", Self::output_shape)
     }
 
     as_op!();
