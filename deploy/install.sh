@@ -111,7 +111,7 @@ sed "s|@PREFIX@|$PREFIX|g" "$ROOT/deploy/refsense.service" >"$STAGE/deploy/refse
 # The layered config must load here already: a typo should fail before anything is copied.
 # (The NAO build runs on this x86-64 machine too.)
 CHECK="$STAGE/bin/supervisor"
-[ -x "$CHECK" ] || CHECK="${CARGO_TARGET_DIR:-$HOME/.cache/refsense-target}/debug/supervisor"
+[ -x "$CHECK" ] || CHECK="$ROOT/target/debug/supervisor"
 if [ -x "$CHECK" ]; then
   "$CHECK" check --config "$STAGE/deploy/pipeline.toml" --robot "$STAGE/deploy/robot.toml" \
     >"$STAGE.services.json"

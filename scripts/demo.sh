@@ -6,4 +6,4 @@ cd "$(dirname "$0")/.."
 scripts/setup.sh
 source scripts/env.sh
 cargo build --locked --workspace --bins
-exec "$CARGO_TARGET_DIR/debug/supervisor" demo
+exec target/debug/supervisor demo

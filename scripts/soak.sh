@@ -13,7 +13,7 @@ cargo build --locked --workspace --bins
 bin="$(mktemp -d)"
 trap 'rm -rf "$bin"' EXIT
 for b in supervisor capture audio-feature whistle-inference pose-inference team-comms soak; do
-  cp "$CARGO_TARGET_DIR/debug/$b" "$bin/"
+  cp "target/debug/$b" "$bin/"
 done
 echo "soak: $minutes minutes, load before: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
 "$bin/soak" --minutes "$minutes" "$@"

@@ -8,10 +8,12 @@ use std::time::{Duration, Instant};
 pub mod pipeline;
 pub mod probe;
 
-/// Directory holding the workspace's binaries (`target/<profile>/`), found from this test
-/// executable (`target/<profile>/deps/<test>`), or this executable's own directory when the
-/// services lie beside it (the `soak` tool, or a copy of the binaries).
-/// `REFSENSE_BIN_DIR` overrides both (tests against a copy of the binaries).
+/// Directory holding this checkout's binaries (`<target-dir>/<profile>/`). The target dir is
+/// the one this test crate was built with: `CARGO_TARGET_DIR` at build time, else the
+/// checkout's own `target/` (`scripts/env.sh` shares only cargo's build dir between clones, so
+/// another clone's binaries are never the ones tested). The services lying beside this
+/// executable (the `soak` tool, or a copy of the binaries) win, and `REFSENSE_BIN_DIR`
+/// overrides everything.
 pub fn bin_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
     let own = exe.parent().expect("executable has a directory");
@@ -20,9 +22,15 @@ pub fn bin_dir() -> PathBuf {
     } else if own.join("supervisor").is_file() {
         own.to_path_buf()
     } else {
-        own.parent()
-            .expect("test binaries live in target/<profile>/deps")
-            .to_path_buf()
+        // The profile directory holding `deps/<test>`: `debug`, `release`, ...
+        let profile = own
+            .parent()
+            .and_then(|p| p.file_name())
+            .expect("test binaries live in <dir>/<profile>/deps");
+        let target = option_env!("CARGO_TARGET_DIR")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../target")));
+        target.join(profile)
     };
     for name in [
         "capture",
