@@ -1,5 +1,6 @@
-//! The team message budget: what may still be sent, read live from `messageBudget`, minus what
-//! the team sent since that packet (the GameController counts it only on its next packet).
+//! The team message budget: what may still be sent, read live from the GameController's
+//! `messageBudget`, minus what this robot sent since that packet (the GameController counts it
+//! only on its next packet).
 
 use crate::config::BudgetConfig;
 
@@ -16,7 +17,9 @@ pub struct Budget {
     config: BudgetConfig,
     half_duration_s: u32,
     gc_budget: Option<u16>,
-    /// Team messages (own + teammates') since the last control packet.
+    /// Our own messages since the last control packet. Teammates' messages are not counted:
+    /// the next packet shows them, and a message we did not send (a spoofed or flooding
+    /// "teammate") must never use up our budget.
     sent_since_gc: u16,
     remaining_game_s: u32,
     /// Own messages this game, for diagnostics.
@@ -43,11 +46,6 @@ impl Budget {
         self.sent_since_gc = 0;
         let this_half = secs_remaining.max(0) as u32;
         self.remaining_game_s = this_half + if first_half { self.half_duration_s } else { 0 };
-    }
-
-    /// A teammate's message was received: it spent the team's budget too.
-    pub fn on_teammate_message(&mut self) {
-        self.sent_since_gc = self.sent_since_gc.saturating_add(1);
     }
 
     /// Messages left according to the last packet and what we saw since.
@@ -131,15 +129,15 @@ mod tests {
     }
 
     #[test]
-    fn teammates_messages_since_the_last_packet_count_against_the_budget() {
+    fn only_our_own_messages_since_the_last_packet_count() {
         let mut b = budget();
         b.on_control(14, 0, false);
-        b.on_teammate_message();
-        assert_eq!(b.effective(), Some(13));
         assert!(b.try_spend(Priority::Announcement));
-        assert!(!b.try_spend(Priority::Announcement));
-        // The next packet counted them.
-        b.on_control(12, 0, false);
+        assert!(b.try_spend(Priority::Announcement));
         assert_eq!(b.effective(), Some(12));
+        assert!(!b.try_spend(Priority::Announcement));
+        // The next packet counted ours and the teammates'.
+        b.on_control(20, 0, false);
+        assert_eq!(b.effective(), Some(20));
     }
 }

@@ -2,6 +2,8 @@
 
 use serde::Deserialize;
 
+pub use crate::trust::{TeammateRule, TrustConfig};
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Competition {
@@ -34,6 +36,8 @@ pub struct Config {
     pub whistle: WhistleConfig,
     pub gesture: GestureConfig,
     pub decision: DecisionConfig,
+    /// Who may talk to us: the GameController's host, the teammates' addresses.
+    pub trust: TrustConfig,
     pub test: TestConfig,
 }
 
@@ -53,6 +57,7 @@ impl Default for Config {
             whistle: WhistleConfig::default(),
             gesture: GestureConfig::default(),
             decision: DecisionConfig::default(),
+            trust: TrustConfig::default(),
             test: TestConfig::default(),
         }
     }
@@ -256,7 +261,8 @@ pub struct TestConfig {
     /// Drop this fraction of received control and team packets (simulated loss).
     pub rx_drop_probability: f64,
     pub rx_drop_seed: u64,
-    /// Also accept whistle/gesture events as JSON lines on this UDP address (loopback only).
+    /// Also accept whistle/gesture events as JSON lines on this UDP address (loopback only:
+    /// anything else is refused at start-up).
     pub inject_bind: String,
     /// Print every decision change and every sent team message as a JSON line on stdout.
     pub print_events: bool,
@@ -339,6 +345,21 @@ impl Config {
                 "field.distance_tolerance {} must be in [1, 10]",
                 f.distance_tolerance
             ));
+        }
+        self.trust.validate()?;
+        if !self.test.inject_bind.is_empty() {
+            let loopback = self
+                .test
+                .inject_bind
+                .parse::<std::net::SocketAddr>()
+                .is_ok_and(|a| a.ip().is_loopback());
+            if !loopback {
+                return Err(format!(
+                    "test.inject_bind {:?} must be a loopback address with a port (127.0.0.1:PORT): \
+                     it accepts whistle and gesture events without any check",
+                    self.test.inject_bind
+                ));
+            }
         }
         Ok(())
     }

@@ -1,15 +1,25 @@
 //! team-comms: the SPL GameController and team communication for one robot. The logic is
-//! [`TeamComms`], a plain struct driven by [`TeamComms::process`]; `run` wires it to UDP and
-//! iceoryx2, `decode` prints packets as JSON.
+//! [`TeamComms`], a plain struct driven by [`TeamComms::process`] that routes each input to
+//! the policy owning it (`gc`, `whistle`, `gesture`, `outbox`, `decision`, `pose`); `run`
+//! wires it to UDP and iceoryx2, `decode` prints packets as JSON.
 
 pub mod budget;
 pub mod clock;
 pub mod config;
 pub mod consensus;
+pub mod decision;
 pub mod decode;
+pub mod gc;
+pub mod gesture;
+pub mod outbox;
+pub mod pose;
 pub mod run;
 pub mod service;
+pub mod time;
+pub mod trust;
+pub mod whistle;
 pub mod whistle_source;
 
 pub use config::Config;
-pub use service::{Input, Output, Stats, TeamComms, our_team_kicks};
+pub use gesture::our_team_kicks;
+pub use service::{Input, Output, Stats, TeamComms};

@@ -27,7 +27,7 @@ const RX_QUEUE: usize = 1024;
 
 enum Event {
     Control(Vec<u8>, SocketAddr, u64),
-    Team(Vec<u8>, u64),
+    Team(Vec<u8>, SocketAddr, u64),
     Whistle(Header, WhistleEvent, u64),
     Gesture(Header, GestureEvent, u64),
     Pose(RobotPose, u64),
@@ -421,7 +421,7 @@ pub fn run(config: Config) -> Result<()> {
         tx.clone(),
         overflow.clone(),
         loss,
-        |b, _, t| Some(Event::Team(b, t)),
+        |b, from, t| Some(Event::Team(b, from, t)),
     )?;
     if !config.test.inject_bind.is_empty() {
         let inject = bind(&config.test.inject_bind, "inject port")?;
@@ -468,7 +468,6 @@ pub fn run(config: Config) -> Result<()> {
     let print = config.test.print_events;
     let status_port = config.network.status_port;
     let mut logic = TeamComms::new(config);
-    let mut gc_address: Option<SocketAddr> = None;
     loop {
         if stop.load(Ordering::Relaxed) {
             break;
@@ -482,15 +481,26 @@ pub fn run(config: Config) -> Result<()> {
         let wait = Duration::from_nanos(logic.next_deadline_ns(now).saturating_sub(now))
             .min(Duration::from_millis(100));
         let (input_header, out) = match rx.recv_timeout(wait) {
-            Ok(Event::Control(bytes, from, t)) => {
-                let before = logic.stats.control_accepted;
-                let out = logic.process(t, Input::Control(&bytes));
-                if logic.stats.control_accepted > before {
-                    gc_address = Some(from);
-                }
-                (None, out)
-            }
-            Ok(Event::Team(bytes, t)) => (None, logic.process(t, Input::Team(&bytes))),
+            Ok(Event::Control(bytes, from, t)) => (
+                None,
+                logic.process(
+                    t,
+                    Input::Control {
+                        bytes: &bytes,
+                        from: from.ip(),
+                    },
+                ),
+            ),
+            Ok(Event::Team(bytes, from, t)) => (
+                None,
+                logic.process(
+                    t,
+                    Input::Team {
+                        bytes: &bytes,
+                        from: from.ip(),
+                    },
+                ),
+            ),
             Ok(Event::Whistle(h, e, t)) => (Some((h, t)), logic.process(t, Input::Whistle(e))),
             Ok(Event::Gesture(h, e, t)) => (Some((h, t)), logic.process(t, Input::Gesture(e))),
             Ok(Event::Pose(p, t)) => (None, logic.process(t, Input::Pose(p))),
@@ -537,8 +547,8 @@ pub fn run(config: Config) -> Result<()> {
                 }));
             }
         }
-        if let (Some(status), Some(gc)) = (out.status, gc_address) {
-            let to = SocketAddr::new(gc.ip(), status_port);
+        if let (Some(status), Some(gc)) = (out.status, out.game_controller) {
+            let to = SocketAddr::new(gc, status_port);
             if let Err(e) = status_socket.send_to(&status, to) {
                 tracing::debug!(%to, error = %e, "status send failed");
             }

@@ -1,40 +1,54 @@
 //! The team-comms logic as one plain struct: control packets, teammates' messages, own whistle
-//! and gesture events and clock ticks go in; team messages to send, status packets and
-//! game-state decisions come out. No sockets, no shared memory: tests drive it directly.
+//! and gesture events, the robot's pose and clock ticks go in; team messages to send, status
+//! packets and game-state decisions come out. No sockets, no shared memory: tests drive it
+//! directly.
+//!
+//! [`TeamComms`] routes each input to the policy that owns it and applies what the policies
+//! conclude to the one decision:
+//! - [`crate::gc`]: the GameController's view, active players, status timing;
+//! - [`crate::whistle`]: which whistles matter, own and teammates' detections, agreement;
+//! - [`crate::gesture`]: ready (first mover, followers) and kick-in;
+//! - [`crate::outbox`]: announcements, dedup, copies, budget;
+//! - [`crate::decision`]: the override and what is published;
+//! - [`crate::pose`]: the robot's own pose.
 
 use refsense_msgs::{
     DecisionSource, GameStateDecision, Gesture, GestureEvent, RobotPose, WhistleEvent,
 };
-use refsense_spl::field::WhistleVerdict;
 use refsense_spl::{
-    ControlPacket, GamePhase, GestureAnnouncement, GestureKind, KICKING_TEAM_NONE, Penalty,
-    SetPlay, State, StatusPacket, TeamMessage, WhistleAnnouncement, parse_control,
+    GestureKind, KICKING_TEAM_NONE, SetPlay, State, StatusPacket, TeamMessage, parse_control,
 };
 use serde::Serialize;
+use std::net::IpAddr;
 
-use crate::budget::{Budget, Priority};
 use crate::clock::CommonClock;
-use crate::config::{Competition, Config};
-use crate::consensus::{WhistleConsensus, WhistleDetection, bit};
-use crate::whistle_source::WhistleSources;
+use crate::config::Config;
+use crate::consensus::bit;
+use crate::decision::{Decider, Decision, Override, source_of};
+use crate::gc::{GameController, GcChange};
+use crate::gesture::{GesturePolicy, KickInSighting, our_team_kicks};
+use crate::outbox::{Announcement, Outbox, TeamView};
+use crate::pose::PoseTracker;
+use crate::time::ms;
+use crate::trust::{GcPin, GcSender, TeammateReject, Teammates};
+use crate::whistle::WhistlePolicy;
 
-const MS: u64 = 1_000_000;
-
-/// Kick-in sightings kept at once (a set play sees a handful; the earliest one counts).
-const MAX_KICK_IN_SIGHTINGS: usize = 64;
-/// Delay between the ready gesture and the GameController's next state.
-const READY_DELAY_CHAMPIONS_CUP_MS: u64 = 45_000;
-const READY_DELAY_CHALLENGE_SHIELD_MS: u64 = 35_000;
-/// How long a whistle heard before this robot saw SET/PLAYING waits for that packet.
-const WHISTLE_STATE_WAIT_NS: u64 = 1_500 * MS;
+/// How often `process(Tick)` is wanted at the latest when nothing is due.
+const IDLE_TICK_MS: u64 = 50;
 
 /// One input of [`TeamComms::process`].
 #[derive(Debug, Clone, Copy)]
 pub enum Input<'a> {
-    /// A UDP datagram from the control port.
-    Control(&'a [u8]),
-    /// A UDP datagram from the team port.
-    Team(&'a [u8]),
+    /// A UDP datagram from the control port, and its sender.
+    Control {
+        bytes: &'a [u8],
+        from: IpAddr,
+    },
+    /// A UDP datagram from the team port, and its sender.
+    Team {
+        bytes: &'a [u8],
+        from: IpAddr,
+    },
     Whistle(WhistleEvent),
     Gesture(GestureEvent),
     /// The robot's field pose from its own software (`robot/pose`).
@@ -52,6 +66,8 @@ pub struct Output {
     pub status: Option<[u8; refsense_spl::STATUS_PACKET_SIZE]>,
     /// The decision, when it changed.
     pub decision: Option<GameStateDecision>,
+    /// The pinned GameController (where status packets go), once there is one.
+    pub game_controller: Option<IpAddr>,
 }
 
 /// Counters for logs and tests.
@@ -60,10 +76,20 @@ pub struct Stats {
     pub control_accepted: u64,
     pub control_invalid: u64,
     pub control_other_team: u64,
+    /// Valid packets for our team from a host other than the pinned GameController.
+    pub control_foreign_sender: u64,
     pub team_accepted: u64,
     pub team_invalid: u64,
     pub team_other_team: u64,
     pub team_own_echo: u64,
+    /// A teammate's player number from an address not bound to it.
+    pub team_wrong_address: u64,
+    /// A counter this player already sent (a replayed message).
+    pub team_replayed: u64,
+    /// A whistle or gesture time beyond the consensus window in the future.
+    pub team_future: u64,
+    /// A signal from a player the GameController shows penalised (or not playing).
+    pub team_inactive_sender: u64,
     pub team_sent: u64,
     pub budget_refused: u64,
     pub announcements_deduplicated: u64,
@@ -74,153 +100,47 @@ pub struct Stats {
     pub rollbacks: u64,
 }
 
-/// What the GameController last said, as this robot saw it.
-#[derive(Debug, Clone, Copy)]
-struct GcView {
-    state: State,
-    set_play: SetPlay,
-    kicking_team: u8,
-    game_phase: GamePhase,
-    opponent: u8,
-    /// Local arrival of the first packet showing `state` / `set_play`.
-    state_since_ns: u64,
-    set_play_since_ns: u64,
-    /// Local arrival of the latest packet.
-    packet_ns: u64,
-}
-
-/// A referee signal the team acts on before the GameController shows it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Override {
-    KickOffWhistle,
-    GoalWhistle,
-    ReadyGesture,
-    KickInGesture,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Decision {
-    state: State,
-    source: DecisionSource,
-    since_ns: u64,
-    expected_gc_ns: u64,
-    confidence: f32,
-    set_play: SetPlay,
-    kicking_team: u8,
-    supporters: u32,
-}
-
-#[derive(Debug, Clone, Copy)]
-struct PendingReady {
-    signal_ns: u64,
-    follow_at_ns: u64,
-    confidence: f32,
-    supporters: u32,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Announcement {
-    Whistle(WhistleDetection),
-    Gesture {
-        time_ns: u64,
-        probability: f32,
-        kind: GestureKind,
-    },
-}
-
-#[derive(Debug, Clone, Copy)]
-struct Scheduled {
-    at_ns: u64,
-    what: Announcement,
-    /// 0 = first copy (checked for dedup), > 0 = repeat copy.
-    copy: u8,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Verdict {
-    Send,
-    /// Not yet decidable: wait for the GameController state.
-    Later,
-    Drop,
-}
-
-#[derive(Debug, Clone, Copy)]
-struct KickInSighting {
-    time_ns: u64,
-    our_team_kicks: bool,
-    probability: f32,
-    player: u8,
-}
-
 /// The service logic. See README.md for the policies.
 #[derive(Debug)]
 pub struct TeamComms {
     config: Config,
     clock: CommonClock,
-    budget: Budget,
-    whistles: WhistleConsensus,
-    sources: WhistleSources,
-    gc: Option<GcView>,
-    active_mask: u32,
-    penalties: [Penalty; refsense_spl::MAX_NUM_PLAYERS],
-    decision: Decision,
-    override_: Option<Override>,
-    published: Option<GameStateDecision>,
-    pending_ready: Option<PendingReady>,
-    /// A false ready gesture was punished: no more until the GameController moves on.
-    ready_blocked: bool,
-    /// Whistle detections before this are stale (state change or rollback).
-    whistle_since_ns: u64,
-    /// Detections up to here belong to a whistle the team already acted on.
-    whistle_consumed_ns: u64,
-    /// Detection time of our own last announced whistle.
-    own_whistle_announced_ns: Option<u64>,
-    /// Last time anyone (own or teammate) announced a ready gesture / kick-in.
-    ready_announced_ns: Option<u64>,
-    kick_in_announced_ns: Option<u64>,
-    kick_ins: Vec<KickInSighting>,
-    outbox: Vec<Scheduled>,
-    counter: u16,
-    last_status_ns: Option<u64>,
-    last_status_message_ns: u64,
+    gc: GameController,
+    gc_pin: GcPin,
+    teammates: Teammates,
+    whistle: WhistlePolicy,
+    gesture: GesturePolicy,
+    outbox: Outbox,
+    decider: Decider,
+    pose: PoseTracker,
     pub stats: Stats,
 }
 
 impl TeamComms {
     pub fn new(config: Config) -> TeamComms {
-        let ppt = config.players_per_team.clamp(1, 20);
         TeamComms {
             clock: CommonClock::default(),
-            budget: Budget::new(config.budget.clone(), config.half_duration_s),
-            whistles: WhistleConsensus::new(config.whistle.clone()),
-            sources: WhistleSources::new(config.field.clone()),
-            gc: None,
-            active_mask: (1u32 << ppt) - 1,
-            penalties: [Penalty::None; refsense_spl::MAX_NUM_PLAYERS],
-            decision: Decision {
-                state: State::Initial,
-                source: DecisionSource::GameController,
-                since_ns: 0,
-                expected_gc_ns: 0,
-                confidence: 0.0,
-                set_play: SetPlay::None,
-                kicking_team: KICKING_TEAM_NONE,
-                supporters: 0,
-            },
-            override_: None,
-            published: None,
-            pending_ready: None,
-            ready_blocked: false,
-            whistle_since_ns: 0,
-            whistle_consumed_ns: 0,
-            own_whistle_announced_ns: None,
-            ready_announced_ns: None,
-            kick_in_announced_ns: None,
-            kick_ins: Vec::new(),
-            outbox: Vec::new(),
-            counter: 0,
-            last_status_ns: None,
-            last_status_message_ns: 0,
+            gc: GameController::new(config.players_per_team),
+            gc_pin: GcPin::new(&config.trust),
+            teammates: Teammates::new(&config.trust, config.team_number),
+            whistle: WhistlePolicy::new(
+                config.whistle.clone(),
+                config.field.clone(),
+                config.player_number,
+            ),
+            gesture: GesturePolicy::new(
+                config.gesture.clone(),
+                config.competition,
+                config.player_number,
+            ),
+            outbox: Outbox::new(
+                config.budget.clone(),
+                config.half_duration_s,
+                config.team_number,
+                config.player_number,
+            ),
+            decider: Decider::default(),
+            pose: PoseTracker::new(&config.field),
             stats: Stats::default(),
             config,
         }
@@ -232,54 +152,53 @@ impl TeamComms {
 
     /// Messages the budget still allows according to this robot (None before any packet).
     pub fn budget_left(&self) -> Option<u16> {
-        self.budget.effective()
+        self.outbox.budget().effective()
     }
 
     /// The latest decision (what the behaviour should act on).
     pub fn decision(&self) -> GameStateDecision {
-        self.to_payload(&self.decision)
+        self.decider.current().payload(self.gc.view().as_ref())
+    }
+
+    /// The robot that walks first on a ready gesture.
+    pub fn first_mover(&self) -> u8 {
+        self.gesture.first_mover(self.gc.active_mask())
     }
 
     /// The next moment `process(Tick)` has something to do, for the loop's sleep.
     pub fn next_deadline_ns(&self, now_ns: u64) -> u64 {
-        let mut next = now_ns + 50 * MS;
-        for s in &self.outbox {
-            next = next.min(s.at_ns);
-        }
-        if let Some(p) = &self.pending_ready {
-            next = next.min(p.follow_at_ns);
+        let mut next = now_ns + ms(IDLE_TICK_MS);
+        for t in [self.outbox.next_due_ns(), self.gesture.next_deadline_ns()]
+            .into_iter()
+            .flatten()
+        {
+            next = next.min(t);
         }
         next.max(now_ns)
     }
 
     pub fn process(&mut self, now_ns: u64, input: Input<'_>) -> Output {
         match input {
-            Input::Control(bytes) => self.on_control(now_ns, bytes),
-            Input::Team(bytes) => self.on_team(now_ns, bytes),
+            Input::Control { bytes, from } => self.on_control(now_ns, bytes, from),
+            Input::Team { bytes, from } => self.on_team(now_ns, bytes, from),
             Input::Whistle(e) => self.on_own_whistle(now_ns, &e),
             Input::Gesture(e) => self.on_own_gesture(now_ns, &e),
-            Input::Pose(p) => self.sources.set_pose(now_ns, p),
+            Input::Pose(p) => self.pose.set(now_ns, p),
             Input::Tick => {}
         }
         self.on_time(now_ns);
-        let mut out = Output {
-            team_messages: self.flush_outbox(now_ns),
-            ..Output::default()
-        };
-        out.status = self.status_due(now_ns);
-        let payload = self.to_payload(&self.decision);
-        if self.gc.is_some() && self.published != Some(payload) {
-            self.published = Some(payload);
-            out.decision = Some(payload);
+        let team_messages = self.flush_outbox(now_ns);
+        Output {
+            team_messages,
+            status: self.status_due(now_ns),
+            decision: self.decider.changed(self.gc.view()),
+            game_controller: self.gc_pin.pinned(),
         }
-        out
     }
 
-    // -----------------------------------------------------------------------------------------
-    // GameController
-    // -----------------------------------------------------------------------------------------
+    // GameController -------------------------------------------------------------------------
 
-    fn on_control(&mut self, now_ns: u64, bytes: &[u8]) {
+    fn on_control(&mut self, now_ns: u64, bytes: &[u8], from: IpAddr) {
         let packet = match parse_control(bytes, self.config.control_version) {
             Ok(p) => p,
             Err(e) => {
@@ -292,145 +211,77 @@ impl TeamComms {
             self.stats.control_other_team += 1;
             return;
         };
+        if self.gc_pin.admit(from, now_ns) == GcSender::Foreign {
+            self.stats.control_foreign_sender += 1;
+            return;
+        }
         self.stats.control_accepted += 1;
         self.clock.on_control(packet.packet_number, now_ns);
-        self.budget.on_control(
+        self.outbox.budget_mut().on_control(
             team.message_budget,
             packet.secs_remaining,
             packet.first_half,
         );
-        let mut active = 0;
-        let (mut motion_in_set, mut motion_in_standby) = (false, false);
-        for (i, p) in team.players.iter().enumerate() {
-            if i < usize::from(packet.players_per_team) && p.penalty == Penalty::None {
-                active |= 1 << i;
-            }
-            if p.penalty != self.penalties[i] {
-                motion_in_set |= p.penalty == Penalty::IllegalMotionInSet;
-                motion_in_standby |= p.penalty == Penalty::IllegalMotionInStandby;
-            }
-            self.penalties[i] = p.penalty;
-        }
-        self.active_mask = active;
-        self.apply_control(now_ns, &packet, motion_in_set, motion_in_standby);
+        let change = self.gc.accept(now_ns, &packet, self.config.team_number);
+        self.apply_control(now_ns, change);
     }
 
-    fn apply_control(
-        &mut self,
-        now_ns: u64,
-        packet: &ControlPacket,
-        motion_in_set: bool,
-        motion_in_standby: bool,
-    ) {
-        let opponent = packet
-            .opponent_of(self.config.team_number)
-            .map_or(KICKING_TEAM_NONE, |t| t.team_number);
-        let previous = self.gc;
-        let state_changed = previous.is_none_or(|g| g.state != packet.state);
-        let set_play_changed = previous.is_none_or(|g| g.set_play != packet.set_play);
-        // The change happened after the last packet that still showed the old value (packets
-        // may have been lost in between).
-        let changed_at = previous.map_or(now_ns, |g| g.packet_ns);
-        let gc = GcView {
-            state: packet.state,
-            set_play: packet.set_play,
-            kicking_team: packet.kicking_team,
-            game_phase: packet.game_phase,
-            opponent,
-            state_since_ns: if state_changed {
-                changed_at
-            } else {
-                previous.map_or(now_ns, |g| g.state_since_ns)
-            },
-            set_play_since_ns: if set_play_changed || state_changed {
-                changed_at
-            } else {
-                previous.map_or(now_ns, |g| g.set_play_since_ns)
-            },
-            packet_ns: now_ns,
-        };
-        self.gc = Some(gc);
-
-        if state_changed {
+    fn apply_control(&mut self, now_ns: u64, change: GcChange) {
+        let gc = self.gc.view();
+        if change.state_changed {
             // The GameController moved on: it is the truth from here.
-            self.override_ = None;
-            self.pending_ready = None;
-            self.ready_blocked = false;
-            // ...but a whistle the team already acted on (its late copies included) must not
-            // act again on the state it announced.
-            self.whistle_since_ns = changed_at.max(self.whistle_consumed_ns);
-            self.whistles.forget_before(self.whistle_since_ns);
-            self.kick_ins.clear();
-            self.follow_gc(now_ns, DecisionSource::GameController);
+            self.gesture.on_state_change();
+            self.whistle.on_state_change(change.changed_at_ns);
+            self.decider
+                .follow(gc, now_ns, DecisionSource::GameController);
             // Teammates' whistles may have arrived before this robot saw the new state.
             self.try_whistle(now_ns);
             return;
         }
-        match self.override_ {
-            Some(Override::KickOffWhistle) if motion_in_set => {
+        match self.decider.overridden() {
+            Some(Override::KickOffWhistle) if change.motion_in_set => {
                 tracing::info!("illegal motion in set after our kick-off whistle: rolling back");
                 self.roll_back(now_ns);
-                self.whistles.clear();
-                self.whistle_since_ns = now_ns;
+                self.whistle.restart(now_ns, true);
             }
-            Some(Override::ReadyGesture) if motion_in_standby => {
+            Some(Override::ReadyGesture) if change.motion_in_standby => {
                 tracing::info!("illegal motion in standby after our ready gesture: rolling back");
                 self.roll_back(now_ns);
-                self.ready_blocked = true;
+                self.gesture.punished();
             }
-            Some(Override::KickInGesture) if set_play_changed => {
-                self.override_ = None;
-                self.follow_gc(now_ns, DecisionSource::GameController);
+            Some(Override::KickInGesture) if change.set_play_changed => {
+                self.decider
+                    .follow(gc, now_ns, DecisionSource::GameController);
             }
             Some(_) => {}
             None => {
-                if motion_in_standby && self.pending_ready.take().is_some() {
+                if change.motion_in_standby && self.gesture.first_mover_punished() {
                     // The first mover was punished: the others stay.
                     self.stats.rollbacks += 1;
-                    self.ready_blocked = true;
                 }
-                if set_play_changed || self.decision.kicking_team != gc.kicking_team {
-                    self.follow_gc(now_ns, DecisionSource::GameController);
+                let kicking_team = gc.map_or(KICKING_TEAM_NONE, |g| g.kicking_team);
+                if change.set_play_changed || self.decider.current().kicking_team != kicking_team {
+                    self.decider
+                        .follow(gc, now_ns, DecisionSource::GameController);
                 }
             }
         }
-        if set_play_changed {
-            self.kick_ins
-                .retain(|k| k.time_ns + self.config.gesture.kick_in_lead_ms * MS >= now_ns);
-            self.try_kick_in(now_ns);
+        if change.set_play_changed {
+            self.gesture.on_set_play_change(now_ns);
+            self.try_kick_in();
         }
-    }
-
-    fn follow_gc(&mut self, now_ns: u64, source: DecisionSource) {
-        let Some(gc) = self.gc else { return };
-        self.decision = Decision {
-            state: gc.state,
-            source,
-            since_ns: if source == DecisionSource::GameController {
-                gc.state_since_ns
-            } else {
-                now_ns
-            },
-            expected_gc_ns: 0,
-            confidence: 1.0,
-            set_play: gc.set_play,
-            kicking_team: gc.kicking_team,
-            supporters: 0,
-        };
     }
 
     fn roll_back(&mut self, now_ns: u64) {
         self.stats.rollbacks += 1;
-        self.override_ = None;
-        self.pending_ready = None;
-        self.follow_gc(now_ns, DecisionSource::RolledBack);
+        self.gesture.cancel_pending();
+        self.decider
+            .follow(self.gc.view(), now_ns, DecisionSource::RolledBack);
     }
 
-    // -----------------------------------------------------------------------------------------
-    // Team messages in
-    // -----------------------------------------------------------------------------------------
+    // Team messages in -----------------------------------------------------------------------
 
-    fn on_team(&mut self, now_ns: u64, bytes: &[u8]) {
+    fn on_team(&mut self, now_ns: u64, bytes: &[u8], from: IpAddr) {
         let message = match TeamMessage::parse(bytes) {
             Ok(m) => m,
             Err(e) => {
@@ -447,160 +298,106 @@ impl TeamComms {
             self.stats.team_own_echo += 1;
             return;
         }
-        self.stats.team_accepted += 1;
-        self.budget.on_teammate_message();
         let player = message.player_number;
-        if let Some(w) = message.whistle {
-            let time_ns = self
-                .clock
-                .decode(message.time_reference, w.offset_ms, now_ns);
-            // A whistle heard in the future is a broken or hostile sender; the consensus keeps
-            // future detections, so without this check distinct future times piled up.
-            let sighting = w.source.as_ref().map(refsense_spl::WhistleSource::sighting);
-            let verdict = sighting
-                .as_ref()
-                .map_or(WhistleVerdict::Ours, |s| self.sources.judge_teammate(s));
-            if time_ns > now_ns + self.config.whistle.window_ms * MS {
-                self.stats.signals_ignored += 1;
-            } else if let WhistleVerdict::NotOurs(why) = verdict {
-                self.stats.whistles_not_ours += 1;
-                tracing::info!(player, why, "teammate's whistle is not from our field");
-            } else {
-                self.whistles.add(WhistleDetection {
-                    player,
-                    time_ns,
-                    confidence: w.confidence,
-                    channels_voted: w.channels_voted,
-                    channels_used: w.channels_used,
-                    sighting,
-                    direction_confidence: w.source.map_or(0.0, |s| s.confidence()),
-                });
-                self.try_whistle(now_ns);
+        match self.teammates.admit(player, message.counter, from, now_ns) {
+            Ok(()) => {}
+            Err(TeammateReject::Address) => {
+                self.stats.team_wrong_address += 1;
+                return;
+            }
+            Err(TeammateReject::Replay) => {
+                self.stats.team_replayed += 1;
+                return;
             }
         }
-        if let Some(g) = message.gesture {
-            let time_ns = self
-                .clock
-                .decode(message.time_reference, g.offset_ms, now_ns);
+        let whistle_ns = message.whistle.map(|w| {
+            self.clock
+                .decode(message.time_reference, w.offset_ms, now_ns)
+        });
+        let gesture_ns = message.gesture.map(|g| {
+            self.clock
+                .decode(message.time_reference, g.offset_ms, now_ns)
+        });
+        // A signal from the future is a broken or hostile sender (the consensus would keep it).
+        let horizon = now_ns + ms(self.config.whistle.window_ms);
+        if whistle_ns
+            .into_iter()
+            .chain(gesture_ns)
+            .any(|t| t > horizon)
+        {
+            self.stats.team_future += 1;
+            return;
+        }
+        if (message.whistle.is_some() || message.gesture.is_some())
+            && self.gc.active_mask() & bit(player) == 0
+        {
+            self.stats.team_inactive_sender += 1;
+            return;
+        }
+        self.stats.team_accepted += 1;
+        if let (Some(w), Some(time_ns)) = (message.whistle, whistle_ns)
+            && self.whistle.teammate(player, time_ns, &w, &mut self.stats)
+        {
+            self.try_whistle(now_ns);
+        }
+        if let (Some(g), Some(time_ns)) = (message.gesture, gesture_ns) {
+            self.outbox.heard_gesture(g.kind, now_ns);
             match g.kind {
-                GestureKind::Ready => {
-                    self.ready_announced_ns = Some(now_ns);
-                    self.on_ready(now_ns, time_ns, g.probability, bit(player));
-                }
+                GestureKind::Ready => self.on_ready(now_ns, time_ns, g.probability, bit(player)),
                 GestureKind::KickInOwnTeam | GestureKind::KickInOpponent => {
-                    self.kick_in_announced_ns = Some(now_ns);
-                    self.push_kick_in(KickInSighting {
-                        time_ns,
-                        our_team_kicks: g.kind == GestureKind::KickInOwnTeam,
-                        probability: g.probability,
-                        player,
-                    });
-                    self.try_kick_in(now_ns);
+                    self.gesture.push_kick_in(
+                        self.gc.view().as_ref(),
+                        KickInSighting {
+                            time_ns,
+                            our_team_kicks: g.kind == GestureKind::KickInOwnTeam,
+                            probability: g.probability,
+                            player,
+                        },
+                        &mut self.stats,
+                    );
+                    self.try_kick_in();
                 }
             }
         }
     }
 
-    // -----------------------------------------------------------------------------------------
-    // Whistle
-    // -----------------------------------------------------------------------------------------
-
-    /// A whistle matters in SET (kick-off) and PLAYING (goal), outside penalty shoot-outs and
-    /// timeouts, and only if it is newer than the state (no stale detections).
-    fn whistle_matters(&self, time_ns: u64) -> bool {
-        self.gc.is_some_and(|gc| {
-            matches!(gc.state, State::Set | State::Playing)
-                && matches!(gc.game_phase, GamePhase::Normal | GamePhase::Overtime)
-                && time_ns >= self.whistle_since_ns
-        })
-    }
-
-    /// Whether a whistle at `time_ns` may still turn out to matter: this robot may simply not
-    /// have received the packet announcing SET or PLAYING yet (lost packets).
-    fn whistle_may_matter(&self, time_ns: u64, now_ns: u64) -> bool {
-        self.gc.is_some_and(|gc| {
-            matches!(
-                gc.state,
-                State::Standby | State::Ready | State::Set | State::Playing
-            ) && matches!(gc.game_phase, GamePhase::Normal | GamePhase::Overtime)
-                && time_ns >= self.whistle_since_ns
-                && now_ns < time_ns + WHISTLE_STATE_WAIT_NS
-        })
-    }
+    // Whistle --------------------------------------------------------------------------------
 
     fn on_own_whistle(&mut self, now_ns: u64, e: &WhistleEvent) {
-        // whistle-inference announces a whistle at its onset and again when it ends, with the
-        // same start: the team acts on the first; the second only replaces the detection (one
-        // per player within the consensus window) or meets the override it caused (policies
-        // test `the_team_acts_on_whistle_onsets...`).
-        if e.confidence < self.config.whistle.min_confidence
-            || self.override_.is_some()
-            || !(self.whistle_matters(e.start_ns) || self.whistle_may_matter(e.start_ns, now_ns))
-        {
-            self.stats.signals_ignored += 1;
+        let pose = self.pose.fresh(now_ns);
+        let Some(d) = self.whistle.own(
+            now_ns,
+            e,
+            self.gc.view().as_ref(),
+            self.decider.is_overridden(),
+            pose,
+            &mut self.stats,
+        ) else {
             return;
-        }
-        let (verdict, sighting) = self.sources.judge_own(now_ns, e);
-        if let WhistleVerdict::NotOurs(why) = verdict {
-            self.stats.whistles_not_ours += 1;
-            tracing::info!(
-                why,
-                azimuth_deg = e.azimuth().map(f32::to_degrees),
-                distance_m = e.distance(),
-                "whistle is not from our field: not announced"
-            );
-            return;
-        }
-        let d = WhistleDetection {
-            player: self.config.player_number,
-            time_ns: e.start_ns,
-            confidence: e.confidence.clamp(0.0, 1.0),
-            channels_voted: (e.channel_mask.count_ones() as u8).min(8),
-            channels_used: e.channels_used.clamp(e.channel_mask.count_ones() as u8, 8),
-            sighting,
-            direction_confidence: e.direction_confidence.clamp(0.0, 1.0),
         };
-        self.whistles.add(d);
-        let at_ns = now_ns + self.backoff_ns();
-        self.outbox.push(Scheduled {
-            at_ns,
-            what: Announcement::Whistle(d),
-            copy: 0,
-        });
+        self.outbox
+            .announce(now_ns, self.gc.active_mask(), Announcement::Whistle(d));
         self.try_whistle(now_ns);
     }
 
+    /// Acts on the team's agreement on a whistle, when there is one and it is ours.
     fn try_whistle(&mut self, now_ns: u64) {
-        let Some(gc) = self.gc else { return };
-        if self.override_.is_some() || !self.whistle_matters(now_ns) {
+        let Some(gc) = self.gc.view() else { return };
+        if self.decider.is_overridden() {
             return;
         }
-        self.whistles.expire(now_ns);
-        // The first agreement whose bearings do not put it off our field; one that does is
-        // forgotten, so a later whistle (our referee's) can still agree.
-        let a = loop {
-            let Some(a) = self
-                .whistles
-                .agreement(self.active_mask, self.whistle_since_ns)
-            else {
-                return;
-            };
-            match self.sources.judge_team(&a.sightings()) {
-                WhistleVerdict::Ours => break a,
-                WhistleVerdict::NotOurs(why) => {
-                    self.stats.whistles_not_ours += 1;
-                    tracing::info!(
-                        supporters = a.supporters,
-                        why,
-                        "the team's bearings put the whistle off our field"
-                    );
-                    self.whistles.forget_agreement(&a);
-                    // Our announcement of it must not hold back the announcement of the
-                    // next whistle (our referee's, seconds later): its refractory ends here.
-                    self.own_whistle_announced_ns = None;
-                }
-            }
-        };
+        let mut rejected = false;
+        let agreement = self.whistle.agreement(
+            now_ns,
+            Some(&gc),
+            self.gc.active_mask(),
+            &mut self.stats,
+            &mut rejected,
+        );
+        if rejected {
+            self.outbox.whistle_rejected();
+        }
+        let Some(a) = agreement else { return };
         let (state, kind) = match gc.state {
             State::Set => (State::Playing, Override::KickOffWhistle),
             State::Playing => (State::Ready, Override::GoalWhistle),
@@ -611,19 +408,13 @@ impl TeamComms {
             supporters = a.supporters,
             "team agrees on a whistle"
         );
-        self.override_ = Some(kind);
-        self.whistle_consumed_ns = a.time_ns
-            + self
-                .config
-                .whistle
-                .window_ms
-                .max(self.config.budget.whistle_refractory_ms)
-                * MS;
-        self.decision = Decision {
+        self.whistle
+            .consume(&a, self.config.budget.whistle_refractory_ms);
+        let decision = Decision {
             state,
-            source: self.source_of(a.supporters),
+            source: source_of(a.supporters, self.config.player_number),
             since_ns: a.time_ns,
-            expected_gc_ns: a.time_ns + self.config.whistle.gc_delay_ms * MS,
+            expected_gc_ns: a.time_ns + ms(self.whistle.gc_delay_ms()),
             confidence: a.confidence,
             set_play: SetPlay::None,
             // After a goal the team that conceded kicks off: unknown until the score shows.
@@ -634,455 +425,149 @@ impl TeamComms {
             },
             supporters: a.supporters,
         };
+        self.decider.take_override(kind, decision);
     }
 
-    // -----------------------------------------------------------------------------------------
-    // Gestures
-    // -----------------------------------------------------------------------------------------
+    // Gestures -------------------------------------------------------------------------------
 
     fn on_own_gesture(&mut self, now_ns: u64, e: &GestureEvent) {
-        if e.probability < self.config.gesture.min_probability {
+        if e.probability < self.gesture.min_probability() {
             self.stats.signals_ignored += 1;
             return;
         }
-        let me = bit(self.config.player_number);
+        let me = self.config.player_number;
+        let gc = self.gc.view();
         match Gesture::from_code(e.gesture) {
             Some(Gesture::Ready) => {
-                if !self.ready_matters(e.first_frame_ns) {
+                if !self.gesture.ready_matters(
+                    gc.as_ref(),
+                    self.decider.is_overridden(),
+                    e.first_frame_ns,
+                ) {
                     self.stats.signals_ignored += 1;
                     return;
                 }
-                self.outbox.push(Scheduled {
-                    at_ns: now_ns + self.backoff_ns(),
-                    what: Announcement::Gesture {
+                self.outbox.announce(
+                    now_ns,
+                    self.gc.active_mask(),
+                    Announcement::Gesture {
                         time_ns: e.first_frame_ns,
                         probability: e.probability,
                         kind: GestureKind::Ready,
                     },
-                    copy: 0,
-                });
-                self.on_ready(now_ns, e.first_frame_ns, e.probability, me);
+                );
+                self.on_ready(now_ns, e.first_frame_ns, e.probability, bit(me));
             }
             Some(g @ (Gesture::KickInLeft | Gesture::KickInRight)) => {
-                let Some(our_team_kicks) = our_team_kicks(g, self.heading_rad(now_ns)) else {
+                let heading = self.pose.head_heading_rad(now_ns, self.config.heading_rad);
+                let Some(our_team_kicks) = our_team_kicks(g, heading) else {
                     self.stats.signals_ignored += 1;
                     return;
                 };
-                let kind = if our_team_kicks {
-                    GestureKind::KickInOwnTeam
-                } else {
-                    GestureKind::KickInOpponent
-                };
-                self.push_kick_in(KickInSighting {
-                    time_ns: e.first_frame_ns,
-                    our_team_kicks,
-                    probability: e.probability,
-                    player: self.config.player_number,
-                });
-                if self.gc.is_some_and(|gc| gc.state == State::Playing) {
-                    self.outbox.push(Scheduled {
-                        at_ns: now_ns + self.backoff_ns(),
-                        what: Announcement::Gesture {
+                self.gesture.push_kick_in(
+                    gc.as_ref(),
+                    KickInSighting {
+                        time_ns: e.first_frame_ns,
+                        our_team_kicks,
+                        probability: e.probability,
+                        player: me,
+                    },
+                    &mut self.stats,
+                );
+                if self.gc.state_is(State::Playing) {
+                    let kind = if our_team_kicks {
+                        GestureKind::KickInOwnTeam
+                    } else {
+                        GestureKind::KickInOpponent
+                    };
+                    self.outbox.announce(
+                        now_ns,
+                        self.gc.active_mask(),
+                        Announcement::Gesture {
                             time_ns: e.first_frame_ns,
                             probability: e.probability,
                             kind,
                         },
-                        copy: 0,
-                    });
+                    );
                 }
-                self.try_kick_in(now_ns);
+                self.try_kick_in();
             }
             _ => self.stats.signals_ignored += 1,
         }
     }
 
-    fn ready_matters(&self, time_ns: u64) -> bool {
-        self.gc.is_some_and(|gc| {
-            gc.state == State::Standby
-                && self.override_.is_none()
-                && !self.ready_blocked
-                && time_ns >= gc.state_since_ns
-        })
-    }
-
-    /// Any one robot's ready gesture moves the team: the first mover at once, the others after
-    /// `follow_delay_ms` unless an illegal-motion-in-standby penalty shows up first.
     fn on_ready(&mut self, now_ns: u64, signal_ns: u64, probability: f32, supporters: u32) {
-        if probability < self.config.gesture.min_probability || !self.ready_matters(signal_ns) {
-            return;
-        }
-        if self.is_first_mover() {
-            self.accept_ready(signal_ns, probability, supporters);
-        } else if let Some(p) = &mut self.pending_ready {
-            p.supporters |= supporters;
-            p.confidence = p.confidence.max(probability);
-        } else {
-            self.pending_ready = Some(PendingReady {
-                signal_ns,
-                follow_at_ns: now_ns + self.config.gesture.follow_delay_ms * MS,
-                confidence: probability,
-                supporters,
-            });
-        }
-    }
-
-    fn accept_ready(&mut self, signal_ns: u64, confidence: f32, supporters: u32) {
-        let Some(gc) = self.gc else { return };
-        let delay_ms = match self.config.competition {
-            Competition::ChampionsCup => READY_DELAY_CHAMPIONS_CUP_MS,
-            Competition::ChallengeShield => READY_DELAY_CHALLENGE_SHIELD_MS,
-        };
-        tracing::info!(supporters, "acting on the ready gesture");
-        self.override_ = Some(Override::ReadyGesture);
-        self.pending_ready = None;
-        self.decision = Decision {
-            state: State::Ready,
-            source: self.source_of(supporters),
-            since_ns: signal_ns,
-            expected_gc_ns: signal_ns + delay_ms * MS,
-            confidence,
-            set_play: SetPlay::None,
-            kicking_team: gc.kicking_team,
+        if let Some(d) = self.gesture.ready(
+            now_ns,
+            self.gc.view().as_ref(),
+            self.decider.is_overridden(),
+            self.gc.active_mask(),
+            signal_ns,
+            probability,
             supporters,
-        };
-    }
-
-    /// The robot that walks first on a ready gesture.
-    pub fn first_mover(&self) -> u8 {
-        match self.config.gesture.first_mover {
-            0 => 32 - self.active_mask.leading_zeros() as u8,
-            p => p,
+        ) {
+            self.decider.take_override(Override::ReadyGesture, d);
         }
     }
 
-    fn is_first_mover(&self) -> bool {
-        self.first_mover() == self.config.player_number
+    fn try_kick_in(&mut self) {
+        if let Some(d) = self.gesture.kick_in_decision(
+            self.gc.view().as_ref(),
+            self.decider.is_overridden(),
+            self.config.team_number,
+        ) {
+            self.decider.take_override(Override::KickInGesture, d);
+        }
     }
 
-    /// Keeps a kick-in sighting while it can still name the kicking team: of the current set
-    /// play (from `kick_in_lead_ms` before it showed) or of one still to come (which shows at
-    /// the earliest right after the latest packet). At most [`MAX_KICK_IN_SIGHTINGS`] are
-    /// kept: before, a teammate repeating kick-in announcements through a long PLAYING grew
-    /// the list without bound.
-    fn push_kick_in(&mut self, k: KickInSighting) {
-        let lead = self.config.gesture.kick_in_lead_ms * MS;
-        let cutoff = self.gc.map(|gc| {
-            if gc.set_play == SetPlay::None {
-                gc.packet_ns
-            } else {
-                gc.set_play_since_ns
-            }
-        });
-        if let Some(cutoff) = cutoff {
-            self.kick_ins.retain(|k| k.time_ns + lead >= cutoff);
-        }
-        if self.kick_ins.len() >= MAX_KICK_IN_SIGHTINGS {
-            self.stats.signals_ignored += 1;
-            return;
-        }
-        self.kick_ins.push(k);
-    }
-
-    /// During a set play with a hidden kicking team, the first kick-in gesture names the team.
-    fn try_kick_in(&mut self, _now_ns: u64) {
-        let Some(gc) = self.gc else { return };
-        if gc.state != State::Playing
-            || gc.set_play == SetPlay::None
-            || gc.kicking_team != KICKING_TEAM_NONE
-            || self.override_.is_some()
-        {
-            return;
-        }
-        let lead = self.config.gesture.kick_in_lead_ms * MS;
-        let Some(k) = self
-            .kick_ins
-            .iter()
-            .filter(|k| {
-                k.time_ns + lead >= gc.set_play_since_ns
-                    && k.probability >= self.config.gesture.min_probability
-            })
-            .min_by_key(|k| k.time_ns)
-            .copied()
-        else {
-            return;
-        };
-        self.override_ = Some(Override::KickInGesture);
-        self.decision = Decision {
-            state: gc.state,
-            source: self.source_of(bit(k.player)),
-            since_ns: k.time_ns,
-            // The GameController keeps the kicking team hidden until the set play ends.
-            expected_gc_ns: 0,
-            confidence: k.probability,
-            set_play: gc.set_play,
-            kicking_team: if k.our_team_kicks {
-                self.config.team_number
-            } else {
-                gc.opponent
-            },
-            supporters: bit(k.player),
-        };
-    }
-
-    // -----------------------------------------------------------------------------------------
-    // Time: followers, confirmation timeouts
-    // -----------------------------------------------------------------------------------------
+    // Time: followers, confirmation timeouts -------------------------------------------------
 
     fn on_time(&mut self, now_ns: u64) {
-        if let Some(p) = self.pending_ready
-            && now_ns >= p.follow_at_ns
-        {
-            if self.ready_matters(p.signal_ns) {
-                self.accept_ready(p.signal_ns, p.confidence, p.supporters);
-            } else {
-                self.pending_ready = None;
-            }
+        if let Some(d) = self.gesture.follow_due(
+            now_ns,
+            self.gc.view().as_ref(),
+            self.decider.is_overridden(),
+        ) {
+            self.decider.take_override(Override::ReadyGesture, d);
         }
-        if matches!(
-            self.override_,
-            Some(Override::KickOffWhistle | Override::GoalWhistle | Override::ReadyGesture)
-        ) && self.decision.expected_gc_ns > 0
-            && now_ns
-                > self.decision.expected_gc_ns + self.config.decision.confirmation_grace_ms * MS
+        if self
+            .decider
+            .confirmation_overdue(now_ns, self.config.decision.confirmation_grace_ms)
         {
             tracing::warn!("the GameController never confirmed the referee signal: rolling back");
             self.roll_back(now_ns);
-            self.whistle_since_ns = now_ns;
+            self.whistle.restart(now_ns, false);
         }
     }
 
-    // -----------------------------------------------------------------------------------------
-    // Team messages out
-    // -----------------------------------------------------------------------------------------
-
-    fn backoff_ns(&self) -> u64 {
-        let me = bit(self.config.player_number);
-        let rank = (self.active_mask & (me.wrapping_sub(1))).count_ones();
-        u64::from(rank) * self.config.budget.backoff_per_rank_ms * MS
-    }
-
-    /// Whether an announcement is still worth its message when it falls due.
-    fn still_needed(&self, s: &Scheduled, now_ns: u64) -> Verdict {
-        match s.what {
-            Announcement::Whistle(d)
-                if !self.whistle_matters(d.time_ns)
-                    && self.whistle_may_matter(d.time_ns, now_ns) =>
-            {
-                Verdict::Later
-            }
-            _ if self.worth_sending(s, now_ns) => Verdict::Send,
-            _ => Verdict::Drop,
-        }
-    }
-
-    fn worth_sending(&self, s: &Scheduled, now_ns: u64) -> bool {
-        let b = &self.config.budget;
-        match s.what {
-            Announcement::Whistle(d) => {
-                if !self.whistle_matters(d.time_ns) {
-                    return false;
-                }
-                if s.copy > 0 {
-                    return true;
-                }
-                if self
-                    .own_whistle_announced_ns
-                    .is_some_and(|t| d.time_ns < t + b.whistle_refractory_ms * MS)
-                {
-                    return false;
-                }
-                // What the team has already heard on the air: teammates' announcements.
-                let me = bit(self.config.player_number);
-                let (mask, weight) = self.whistles.support_near(d.time_ns, self.active_mask);
-                let announced_mask = mask & !me;
-                let own_weight = if mask & me != 0 { d.weight() } else { 0.0 };
-                // One announcer more than the policy needs: with 30 % loss a receiver then
-                // still gets enough of them (see README).
-                !self.whistles.satisfied(
-                    announced_mask,
-                    weight - own_weight,
-                    self.active_mask,
-                    u32::from(b.extra_announcers),
-                )
-            }
-            Announcement::Gesture { kind, .. } => {
-                let (heard, refractory, matters) = match kind {
-                    GestureKind::Ready => (
-                        self.ready_announced_ns,
-                        b.ready_refractory_ms,
-                        self.gc.is_some_and(|g| g.state == State::Standby) && !self.ready_blocked,
-                    ),
-                    _ => (
-                        self.kick_in_announced_ns,
-                        b.kick_in_refractory_ms,
-                        self.gc.is_some_and(|g| g.state == State::Playing),
-                    ),
-                };
-                matters && (s.copy > 0 || heard.is_none_or(|t| now_ns >= t + refractory * MS))
-            }
-        }
-    }
+    // Out ------------------------------------------------------------------------------------
 
     fn flush_outbox(&mut self, now_ns: u64) -> Vec<Vec<u8>> {
-        let (due, later): (Vec<Scheduled>, Vec<Scheduled>) =
-            self.outbox.drain(..).partition(|s| s.at_ns <= now_ns);
-        self.outbox = later;
-        let mut whistle = None;
-        let mut gesture = None;
-        let mut first_copy = false;
-        for s in due {
-            match self.still_needed(&s, now_ns) {
-                Verdict::Send => {}
-                Verdict::Later => {
-                    self.outbox.push(Scheduled {
-                        at_ns: now_ns + 50 * MS,
-                        ..s
-                    });
-                    continue;
-                }
-                Verdict::Drop => {
-                    self.stats.announcements_deduplicated += 1;
-                    continue;
-                }
-            }
-            match s.what {
-                Announcement::Whistle(_) if whistle.is_none() => whistle = Some(s),
-                Announcement::Gesture { .. } if gesture.is_none() => gesture = Some(s),
-                _ => continue,
-            }
-            first_copy |= s.copy == 0;
-        }
-        let mut messages = Vec::new();
-        let status_due = self.config.budget.status_message_interval_s > 0
-            && now_ns
-                >= self.last_status_message_ns
-                    + self.config.budget.status_message_interval_s * 1_000 * MS;
-        if whistle.is_none() && gesture.is_none() && !status_due {
-            return messages;
-        }
-        let priority = if first_copy {
-            Priority::Announcement
-        } else {
-            Priority::Optional
+        let gc = self.gc.view();
+        let team = TeamView {
+            gc: gc.as_ref(),
+            active_mask: self.gc.active_mask(),
+            whistle: &self.whistle,
+            ready_blocked: self.gesture.ready_blocked(),
+            clock: &self.clock,
         };
-        if !self.budget.try_spend(priority) {
-            self.stats.budget_refused += 1;
-            return messages;
-        }
-        let (time_reference, _) = self.clock.encode(now_ns, now_ns);
-        let offset = |t: u64| {
-            let (r, o) = self.clock.encode(t, now_ns);
-            debug_assert_eq!(r, time_reference, "one reference per message");
-            o
-        };
-        let message = TeamMessage {
-            player_number: self.config.player_number,
-            team_number: self.config.team_number,
-            counter: self.counter,
-            time_reference,
-            whistle: whistle.and_then(|s| match s.what {
-                Announcement::Whistle(d) => Some(WhistleAnnouncement {
-                    offset_ms: offset(d.time_ns),
-                    confidence: d.confidence,
-                    channels_voted: d.channels_voted,
-                    channels_used: d.channels_used,
-                    source: d.sighting.map(|s| {
-                        refsense_spl::WhistleSource::from_sighting(&s, d.direction_confidence)
-                    }),
-                }),
-                Announcement::Gesture { .. } => None,
-            }),
-            gesture: gesture.and_then(|s| match s.what {
-                Announcement::Gesture {
-                    time_ns,
-                    probability,
-                    kind,
-                } => Some(GestureAnnouncement {
-                    offset_ms: offset(time_ns),
-                    probability,
-                    kind,
-                }),
-                Announcement::Whistle(_) => None,
-            }),
-            status: status_due.then(|| {
-                let p = self.pose_or_default(now_ns);
-                refsense_spl::RobotStatus {
-                    pose_x_mm: refsense_spl::to_mm(p.x_m),
-                    pose_y_mm: refsense_spl::to_mm(p.y_m),
-                    pose_theta_mrad: refsense_spl::to_mrad(p.theta_rad),
-                    fallen: p.fallen != 0,
-                    ball_age_ds: if p.ball_age_s >= 0.0 {
-                        (p.ball_age_s * 10.0).round().clamp(0.0, 255.0) as u8
-                    } else {
-                        255
-                    },
-                }
-            }),
-        };
-        match message.encode() {
-            Ok(bytes) => {
-                assert!(
-                    bytes.len() <= refsense_spl::TEAM_MESSAGE_MAX_BYTES,
-                    "team message format exceeds the 128-byte limit"
-                );
-                self.counter = self.counter.wrapping_add(1);
-                self.stats.team_sent += 1;
-                if status_due {
-                    self.last_status_message_ns = now_ns;
-                }
-                for s in [whistle, gesture].into_iter().flatten() {
-                    self.after_sent(&s, now_ns);
-                }
-                messages.push(bytes);
-            }
-            Err(e) => tracing::warn!(error = %e, "could not encode a team message"),
-        }
-        messages
-    }
-
-    fn after_sent(&mut self, s: &Scheduled, now_ns: u64) {
-        match s.what {
-            // A whistle already found not to be ours is still announced (its bearing lets the
-            // teammates see that too) but does not start the refractory: our referee's
-            // whistle may follow within seconds.
-            Announcement::Whistle(d)
-                if s.copy == 0
-                    && !self
-                        .whistles
-                        .is_rejected(self.config.player_number, d.time_ns) =>
-            {
-                self.own_whistle_announced_ns = Some(d.time_ns)
-            }
-            Announcement::Gesture { kind, .. } if s.copy == 0 => match kind {
-                GestureKind::Ready => self.ready_announced_ns = Some(now_ns),
-                _ => self.kick_in_announced_ns = Some(now_ns),
-            },
-            _ => {}
-        }
-        let copies = match s.what {
-            Announcement::Gesture {
-                kind: GestureKind::Ready,
-                ..
-            } => self.config.budget.ready_copies,
-            _ => self.config.budget.copies,
-        };
-        if s.copy + 1 < copies {
-            self.outbox.push(Scheduled {
-                at_ns: now_ns + self.config.budget.copy_interval_ms * MS,
-                what: s.what,
-                copy: s.copy + 1,
-            });
-        }
+        let (pose, heading) = (&mut self.pose, self.config.heading_rad);
+        self.outbox.flush(
+            now_ns,
+            &team,
+            &mut || pose.fresh_or_default(now_ns, heading),
+            &mut self.stats,
+        )
     }
 
     fn status_due(&mut self, now_ns: u64) -> Option<[u8; refsense_spl::STATUS_PACKET_SIZE]> {
-        self.gc?;
-        let period_ns =
-            (1e9 / f64::from(self.config.network.status_rate_hz.clamp(1.0, 2.0))) as u64;
-        if self.last_status_ns.is_some_and(|t| now_ns < t + period_ns) {
+        if !self
+            .gc
+            .status_due(now_ns, self.config.network.status_rate_hz)
+        {
             return None;
         }
-        let p = self.pose_or_default(now_ns);
+        let p = self.pose.fresh_or_default(now_ns, self.config.heading_rad);
         let ball_seen = p.ball_age_s >= 0.0 && p.ball_age_s.is_finite();
         let packet = StatusPacket {
             player_number: self.config.player_number,
@@ -1098,7 +583,7 @@ impl TeamComms {
         };
         match packet.encode() {
             Ok(b) => {
-                self.last_status_ns = Some(now_ns);
+                self.gc.status_sent(now_ns);
                 Some(b)
             }
             Err(e) => {
@@ -1106,67 +591,5 @@ impl TeamComms {
                 None
             }
         }
-    }
-
-    // -----------------------------------------------------------------------------------------
-
-    /// The fresh pose, or the configured heading at the field centre (status packets, kick-in
-    /// side) when the robot's software publishes none.
-    fn pose_or_default(&mut self, now_ns: u64) -> RobotPose {
-        self.sources.fresh_pose(now_ns).unwrap_or(RobotPose {
-            theta_rad: self.config.heading_rad,
-            ball_age_s: -1.0,
-            ..RobotPose::default()
-        })
-    }
-
-    /// The head's heading in the field frame (torso heading + head yaw): where "left" in the
-    /// camera image points.
-    fn heading_rad(&mut self, now_ns: u64) -> f32 {
-        self.sources
-            .fresh_pose(now_ns)
-            .map_or(self.config.heading_rad, |p| p.theta_rad + p.head_yaw_rad)
-    }
-
-    fn source_of(&self, supporters: u32) -> DecisionSource {
-        if supporters & bit(self.config.player_number) != 0 {
-            DecisionSource::OwnSignal
-        } else {
-            DecisionSource::Teammates
-        }
-    }
-
-    fn to_payload(&self, d: &Decision) -> GameStateDecision {
-        GameStateDecision {
-            since_ns: d.since_ns,
-            expected_gc_confirmation_ns: d.expected_gc_ns,
-            confidence: d.confidence,
-            state: d.state.code(),
-            gc_state: self.gc.map_or(State::Initial, |g| g.state).code(),
-            set_play: d.set_play.code(),
-            kicking_team: d.kicking_team,
-            source: d.source as u8,
-            _reserved: [0; 3],
-            supporters_mask: d.supporters,
-        }
-    }
-}
-
-/// Whether a kick-in gesture seen at `heading_rad` (own-team field frame, +x towards the
-/// opponent goal) gives the kick to our team. The referee's arm points towards the goal of the
-/// team that does NOT kick; "left" in the image is the robot's left, heading + 90 degrees.
-/// `None` when the arm points along the sideline direction we cannot tell apart.
-pub fn our_team_kicks(gesture: Gesture, heading_rad: f32) -> Option<bool> {
-    let arm = match gesture {
-        Gesture::KickInLeft => heading_rad + core::f32::consts::FRAC_PI_2,
-        Gesture::KickInRight => heading_rad - core::f32::consts::FRAC_PI_2,
-        _ => return None,
-    };
-    let towards_opponent_goal = arm.cos();
-    if towards_opponent_goal.abs() < 0.3 {
-        None
-    } else {
-        // Pointing at the opponent's goal: the opponent does not kick, we do.
-        Some(towards_opponent_goal > 0.0)
     }
 }

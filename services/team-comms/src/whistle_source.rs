@@ -1,36 +1,19 @@
-//! Is a whistle ours? The robot's pose (from `robot/pose`) turns a whistle's head-frame
-//! azimuth into a field bearing; [`refsense_spl::field::WhistleGate`] tests bearings and
-//! distances against the own field. A whistle from the next field is dropped before it is
-//! announced or counted; bearings from several robots that meet on no point of our field cancel the
-//! team's agreement.
-//!
-//! Without a fresh, confident pose the test falls back to the distance alone (logged once per
-//! change, so a robot whose localisation is lost says so).
+//! Is a whistle ours? The robot's pose (from `robot/pose`, see [`crate::pose`]) turns a
+//! whistle's head-frame azimuth into a field bearing; [`refsense_spl::field::WhistleGate`]
+//! tests bearings and distances against the own field. A whistle from the next field is
+//! dropped before it is announced or counted; bearings from several robots that meet on no
+//! point of our field cancel the team's agreement. Without a fresh pose the test falls back to
+//! the distance alone.
 
 use refsense_msgs::{RobotPose, WhistleEvent};
 use refsense_spl::field::{Field, Sighting, WhistleGate, WhistleVerdict};
 
 use crate::config::FieldConfig;
 
-const MS: u64 = 1_000_000;
-
-/// What the robot knows about its pose right now.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PoseState {
-    /// Nothing was ever published on `robot/pose`.
-    Absent,
-    /// The last pose is older than `field.pose_max_age_ms` or below its confidence floor.
-    Stale,
-    Fresh,
-}
-
 #[derive(Debug, Clone)]
 pub struct WhistleSources {
     config: FieldConfig,
     gate: WhistleGate,
-    pose: Option<(RobotPose, u64)>,
-    /// The state last logged, so a change is logged once.
-    logged: Option<PoseState>,
 }
 
 impl WhistleSources {
@@ -47,60 +30,13 @@ impl WhistleSources {
         if config.max_distance_m > 0.0 {
             gate.max_distance_m = config.max_distance_m;
         }
-        WhistleSources {
-            config,
-            gate,
-            pose: None,
-            logged: None,
-        }
-    }
-
-    pub fn set_pose(&mut self, now_ns: u64, pose: RobotPose) {
-        self.pose = Some((pose, now_ns));
-    }
-
-    pub fn pose_state(&self, now_ns: u64) -> PoseState {
-        match &self.pose {
-            None => PoseState::Absent,
-            Some((p, at)) => {
-                if p.is_usable()
-                    && p.confidence >= self.config.min_pose_confidence
-                    && now_ns <= at + self.config.pose_max_age_ms * MS
-                {
-                    PoseState::Fresh
-                } else {
-                    PoseState::Stale
-                }
-            }
-        }
-    }
-
-    /// The pose when it is fresh; logs once whenever that changes.
-    pub fn fresh_pose(&mut self, now_ns: u64) -> Option<RobotPose> {
-        let state = self.pose_state(now_ns);
-        if self.logged != Some(state) {
-            match state {
-                PoseState::Fresh => tracing::info!(
-                    "robot/pose fresh: whistle bearings are checked against the field"
-                ),
-                PoseState::Stale => tracing::warn!(
-                    max_age_ms = self.config.pose_max_age_ms,
-                    min_confidence = self.config.min_pose_confidence,
-                    "robot/pose stale or unsure: falling back to the whistle's distance and the configured heading"
-                ),
-                PoseState::Absent => tracing::info!(
-                    "no robot/pose yet: whistles are checked by distance only; kick-ins use the configured heading"
-                ),
-            }
-            self.logged = Some(state);
-        }
-        (state == PoseState::Fresh).then(|| self.pose.expect("fresh implies a pose").0)
+        WhistleSources { config, gate }
     }
 
     /// This robot's sighting of its own whistle event in the field frame, when its pose is
-    /// fresh and the event has a confident direction.
-    pub fn own_sighting(&mut self, now_ns: u64, e: &WhistleEvent) -> Option<Sighting> {
-        let pose = self.fresh_pose(now_ns)?;
+    /// fresh (`pose`) and the event has a confident direction.
+    pub fn own_sighting(&self, pose: Option<RobotPose>, e: &WhistleEvent) -> Option<Sighting> {
+        let pose = pose?;
         self.gate.sighting(
             (pose.x_m, pose.y_m, pose.theta_rad + pose.head_yaw_rad),
             e.azimuth(),
@@ -111,14 +47,14 @@ impl WhistleSources {
 
     /// Whether this robot's own whistle is ours, with the sighting that said so.
     pub fn judge_own(
-        &mut self,
-        now_ns: u64,
+        &self,
+        pose: Option<RobotPose>,
         e: &WhistleEvent,
     ) -> (WhistleVerdict, Option<Sighting>) {
         if !self.config.enabled {
             return (WhistleVerdict::Ours, None);
         }
-        let sighting = self.own_sighting(now_ns, e);
+        let sighting = self.own_sighting(pose, e);
         (self.gate.check(sighting.as_ref(), e.distance()), sighting)
     }
 
@@ -142,6 +78,8 @@ impl WhistleSources {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pose::PoseTracker;
+    use crate::time::NS_PER_MS as MS;
 
     fn pose(x: f32, y: f32, theta: f32) -> RobotPose {
         RobotPose {
@@ -165,60 +103,55 @@ mod tests {
 
     #[test]
     fn pose_and_bearing_reject_the_next_field_and_keep_our_referee() {
-        let mut w = WhistleSources::new(FieldConfig::default());
+        let w = WhistleSources::new(FieldConfig::default());
         // Robot at (0, 2) facing +x; a whistle to its left (+y) 8 m away is beyond the side
         // line (1.7 m + border + margin away); 1.5 m away it is ours.
-        w.set_pose(0, pose(0.0, 2.0, 0.0));
+        let p = Some(pose(0.0, 2.0, 0.0));
         assert!(matches!(
-            w.judge_own(MS, &whistle(90.0, 8.0)).0,
+            w.judge_own(p, &whistle(90.0, 8.0)).0,
             WhistleVerdict::NotOurs(_)
         ));
-        assert_eq!(w.judge_own(MS, &whistle(90.0, 1.5)).0, WhistleVerdict::Ours);
+        assert_eq!(w.judge_own(p, &whistle(90.0, 1.5)).0, WhistleVerdict::Ours);
         // The same 8 m straight ahead (toward the far goal, 5.2 m + 0.5 away): within the
         // estimate's tolerance, kept.
-        assert_eq!(w.judge_own(MS, &whistle(0.0, 8.0)).0, WhistleVerdict::Ours);
+        assert_eq!(w.judge_own(p, &whistle(0.0, 8.0)).0, WhistleVerdict::Ours);
     }
 
     #[test]
     fn a_stale_pose_falls_back_to_distance() {
-        let mut w = WhistleSources::new(FieldConfig::default());
-        w.set_pose(0, pose(0.0, 2.0, 0.0));
+        let w = WhistleSources::new(FieldConfig::default());
+        let mut t = PoseTracker::new(&FieldConfig::default());
+        t.set(0, pose(0.0, 2.0, 0.0));
         let later = 10_000 * MS;
-        assert_eq!(w.pose_state(later), PoseState::Stale);
+        let p = t.fresh(later);
+        assert_eq!(p, None);
         // 8 m is within the field's reach by distance alone.
-        assert_eq!(
-            w.judge_own(later, &whistle(90.0, 8.0)).0,
-            WhistleVerdict::Ours
-        );
+        assert_eq!(w.judge_own(p, &whistle(90.0, 8.0)).0, WhistleVerdict::Ours);
         assert!(matches!(
-            w.judge_own(later, &whistle(90.0, 30.0)).0,
+            w.judge_own(p, &whistle(90.0, 30.0)).0,
             WhistleVerdict::NotOurs(_)
         ));
-        let mut unsure = pose(0.0, 2.0, 0.0);
-        unsure.confidence = 0.1;
-        w.set_pose(later, unsure);
-        assert_eq!(w.pose_state(later), PoseState::Stale);
     }
 
     #[test]
     fn no_direction_no_bearing_test() {
-        let mut w = WhistleSources::new(FieldConfig::default());
-        w.set_pose(0, pose(0.0, 2.0, 0.0));
+        let w = WhistleSources::new(FieldConfig::default());
+        let p = Some(pose(0.0, 2.0, 0.0));
         let mut e = whistle(90.0, 8.0);
         e.direction_confidence = 0.0;
-        assert!(w.own_sighting(MS, &e).is_none());
-        assert_eq!(w.judge_own(MS, &e).0, WhistleVerdict::Ours);
+        assert!(w.own_sighting(p, &e).is_none());
+        assert_eq!(w.judge_own(p, &e).0, WhistleVerdict::Ours);
     }
 
     #[test]
     fn disabled_accepts_everything() {
-        let mut w = WhistleSources::new(FieldConfig {
+        let w = WhistleSources::new(FieldConfig {
             enabled: false,
             ..FieldConfig::default()
         });
-        w.set_pose(0, pose(0.0, 2.0, 0.0));
         assert_eq!(
-            w.judge_own(MS, &whistle(90.0, 30.0)).0,
+            w.judge_own(Some(pose(0.0, 2.0, 0.0)), &whistle(90.0, 30.0))
+                .0,
             WhistleVerdict::Ours
         );
     }

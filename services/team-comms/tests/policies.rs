@@ -4,7 +4,12 @@
 use refsense_msgs::{
     DecisionSource, GameState, GameStateDecision, Gesture, GestureEvent, RobotPose, WhistleEvent,
 };
-use refsense_spl::{ControlPacket, Penalty, SetPlay, State, StatusPacket, TeamMessage};
+use refsense_spl::{
+    ControlPacket, GestureAnnouncement, GestureKind, Penalty, SetPlay, State, StatusPacket,
+    TeamMessage, TimeReference, WhistleAnnouncement,
+};
+use std::net::{IpAddr, Ipv4Addr};
+use team_comms::config::TeammateRule;
 use team_comms::config::{Competition, WhistleMode};
 use team_comms::{Config, Input, Output, TeamComms};
 
@@ -12,6 +17,13 @@ const MS: u64 = 1_000_000;
 const S: u64 = 1_000 * MS;
 const TEAM: u8 = 24;
 const OPPONENT: u8 = 5;
+/// The simulated GameController's host; robot `p` sends from `10.0.<team>.<p>` (the SPL
+/// convention, which the simulated robots check).
+const GC: IpAddr = IpAddr::V4(Ipv4Addr::new(10, 0, 0, 1));
+
+fn robot_ip(player: u8) -> IpAddr {
+    IpAddr::V4(Ipv4Addr::new(10, 0, TEAM, player))
+}
 
 struct Sim {
     now: u64,
@@ -37,6 +49,7 @@ impl Sim {
                     players_per_team: players,
                     ..Config::default()
                 };
+                c.trust.teammates = TeammateRule::Convention;
                 tweak(&mut c);
                 TeamComms::new(c)
             })
@@ -77,7 +90,13 @@ impl Sim {
             self.gc.teams[0].message_budget = self.gc.teams[0].message_budget.saturating_sub(1);
             for j in 0..self.robots.len() {
                 if j != i && !self.lost() {
-                    let out = self.robots[j].process(self.now + MS, Input::Team(&bytes));
+                    let out = self.robots[j].process(
+                        self.now + MS,
+                        Input::Team {
+                            bytes: &bytes,
+                            from: robot_ip(player),
+                        },
+                    );
                     self.handle(j, out);
                 }
             }
@@ -88,7 +107,13 @@ impl Sim {
         let bytes = self.gc.encode();
         for i in 0..self.robots.len() {
             if !self.lost() {
-                let out = self.robots[i].process(self.now, Input::Control(&bytes));
+                let out = self.robots[i].process(
+                    self.now,
+                    Input::Control {
+                        bytes: &bytes,
+                        from: GC,
+                    },
+                );
                 self.handle(i, out);
             }
         }
@@ -541,7 +566,10 @@ fn status_packets_go_out_at_one_per_second_and_are_valid() {
     });
     let out = r.process(
         0,
-        Input::Control(&ControlPacket::new_game(24, 5, 7).encode()),
+        Input::Control {
+            bytes: &ControlPacket::new_game(24, 5, 7).encode(),
+            from: GC,
+        },
     );
     let s = StatusPacket::parse(&out.status.unwrap()).unwrap();
     assert_eq!((s.player_number, s.team_number, s.fallen), (3, 24, false));
@@ -552,19 +580,40 @@ fn other_teams_packets_and_own_echoes_are_dropped_and_counted() {
     let mut r = TeamComms::new(Config::default());
     let out = r.process(
         0,
-        Input::Control(&ControlPacket::new_game(3, 4, 5).encode()),
+        Input::Control {
+            bytes: &ControlPacket::new_game(3, 4, 5).encode(),
+            from: GC,
+        },
     );
     assert!(out.decision.is_none());
     assert_eq!(r.stats.control_other_team, 1);
-    r.process(1, Input::Control(b"garbage"));
+    r.process(
+        1,
+        Input::Control {
+            bytes: b"garbage",
+            from: GC,
+        },
+    );
     assert_eq!(r.stats.control_invalid, 1);
     let mut m = TeamMessage::largest();
     m.team_number = 24;
     m.player_number = 1;
-    r.process(2, Input::Team(&m.encode().unwrap()));
+    r.process(
+        2,
+        Input::Team {
+            bytes: &m.encode().unwrap(),
+            from: robot_ip(2),
+        },
+    );
     assert_eq!(r.stats.team_own_echo, 1);
     m.team_number = 7;
-    r.process(3, Input::Team(&m.encode().unwrap()));
+    r.process(
+        3,
+        Input::Team {
+            bytes: &m.encode().unwrap(),
+            from: robot_ip(2),
+        },
+    );
     assert_eq!(r.stats.team_other_team, 1);
 }
 
@@ -717,10 +766,228 @@ fn without_a_pose_only_an_implausible_distance_rejects_and_status_reports_the_po
     );
     let out = r.process(
         MS,
-        Input::Control(&ControlPacket::new_game(24, 5, 7).encode()),
+        Input::Control {
+            bytes: &ControlPacket::new_game(24, 5, 7).encode(),
+            from: GC,
+        },
     );
     let s = StatusPacket::parse(&out.status.unwrap()).unwrap();
     assert_eq!(s.pose, [1250.0, -2000.0, 0.5]);
     assert!(s.fallen);
     assert_eq!(s.ball_age_s, -1.0);
+}
+
+// Trust: only our GameController and our teammates (their SPL addresses) move the team.
+
+impl Sim {
+    /// Delivers `bytes` on the team port from `from` to every robot.
+    fn team_from(&mut self, from: IpAddr, bytes: &[u8]) {
+        for i in 0..self.robots.len() {
+            let out = self.robots[i].process(self.now, Input::Team { bytes, from });
+            self.handle(i, out);
+        }
+    }
+
+    /// Delivers a control packet from `from` to every robot.
+    fn control_from(&mut self, from: IpAddr, packet: &ControlPacket) {
+        let bytes = packet.encode();
+        for i in 0..self.robots.len() {
+            let out = self.robots[i].process(
+                self.now,
+                Input::Control {
+                    bytes: &bytes,
+                    from,
+                },
+            );
+            self.handle(i, out);
+        }
+    }
+
+    fn stats_sum(&self, f: impl Fn(&team_comms::Stats) -> u64) -> u64 {
+        self.robots.iter().map(|r| f(&r.stats)).sum()
+    }
+}
+
+/// A ready announcement by `player` sent now (offset 0 from its send time).
+fn ready_message(player: u8, counter: u16) -> Vec<u8> {
+    TeamMessage {
+        player_number: player,
+        team_number: TEAM,
+        counter,
+        time_reference: TimeReference::SendTime,
+        whistle: None,
+        gesture: Some(GestureAnnouncement {
+            offset_ms: 0,
+            probability: 0.95,
+            kind: GestureKind::Ready,
+        }),
+        status: None,
+    }
+    .encode()
+    .unwrap()
+}
+
+fn whistle_message(player: u8, counter: u16, offset_ms: i32) -> Vec<u8> {
+    TeamMessage {
+        player_number: player,
+        team_number: TEAM,
+        counter,
+        time_reference: TimeReference::SendTime,
+        whistle: Some(WhistleAnnouncement {
+            offset_ms,
+            confidence: 0.95,
+            channels_voted: 4,
+            channels_used: 4,
+            source: None,
+        }),
+        gesture: None,
+        status: None,
+    }
+    .encode()
+    .unwrap()
+}
+
+#[test]
+fn a_spoofed_game_controller_on_another_host_changes_nothing() {
+    let mut sim = Sim::new(5, |_| {});
+    sim.set_state(State::Set);
+    let before: Vec<_> = (1..=5).map(|p| sim.decision_of(p)).collect();
+    let mut fake = sim.gc;
+    fake.state = State::Finished;
+    fake.teams[0].message_budget = 0;
+    for player in &mut fake.teams[0].players {
+        player.penalty = Penalty::PlayerPushing;
+    }
+    for _ in 0..10 {
+        sim.control_from(IpAddr::V4(Ipv4Addr::new(10, 0, 0, 66)), &fake);
+        sim.run_for(100 * MS);
+    }
+    let after: Vec<_> = (1..=5).map(|p| sim.decision_of(p)).collect();
+    assert_eq!(before, after, "the spoofed packets moved a robot");
+    assert_eq!(sim.stats_sum(|s| s.control_foreign_sender), 50);
+    // Nobody was penalised by it: a whistle of two robots still moves the team, and the
+    // budget is the real GameController's.
+    assert!(sim.robots.iter().all(|r| r.budget_left() > Some(0)));
+    sim.whistle(2, 0.9);
+    sim.whistle(4, 0.9);
+    sim.run_for(300 * MS);
+    assert!(sim.all_in(GameState::Playing));
+}
+
+#[test]
+fn a_restarted_game_controller_on_a_new_host_is_followed_after_its_silence() {
+    let mut sim = Sim::new(3, |_| {});
+    sim.set_state(State::Ready);
+    let new_host = IpAddr::V4(Ipv4Addr::new(10, 0, 0, 2));
+    let mut packet = sim.gc;
+    packet.state = State::Set;
+    // While the pinned one still speaks, the new host is refused...
+    sim.control_from(new_host, &packet);
+    assert!(sim.all_in(GameState::Ready));
+    // ...after 5 s of its silence the new host is the GameController.
+    sim.now += 5_100 * MS;
+    sim.control_from(new_host, &packet);
+    assert!(sim.all_in(GameState::Set));
+}
+
+#[test]
+fn a_teammate_number_from_a_foreign_address_moves_nobody() {
+    let mut sim = Sim::new(5, |_| {});
+    sim.set_state(State::Standby);
+    for c in 0..20 {
+        // Player 5 (the first mover) and player 2, sent from a laptop on the network.
+        sim.team_from(
+            IpAddr::V4(Ipv4Addr::new(10, 0, TEAM, 99)),
+            &ready_message(5, c),
+        );
+        sim.team_from(IpAddr::V4(Ipv4Addr::new(10, 0, 0, 5)), &ready_message(2, c));
+    }
+    sim.run_for(4 * S);
+    assert!(
+        sim.all_in(GameState::Standby),
+        "a fake address moved a robot"
+    );
+    // Players 5 and 2 take their own number for an echo; the other four robots drop each.
+    assert_eq!(sim.stats_sum(|s| s.team_wrong_address), 4 * 40);
+    // The real player 2, from its own address, does.
+    sim.team_from(robot_ip(2), &ready_message(2, 1));
+    sim.run_for(100 * MS);
+    assert_eq!(sim.state_of(5), GameState::Ready);
+}
+
+#[test]
+fn a_replayed_message_is_dropped() {
+    let mut sim = Sim::new(5, |_| {});
+    sim.set_state(State::Set);
+    let m = whistle_message(3, 7, 0);
+    sim.team_from(robot_ip(3), &m);
+    sim.team_from(robot_ip(3), &m);
+    sim.team_from(robot_ip(3), &m);
+    sim.run_for(300 * MS);
+    // Player 3 itself drops its own echo; the other four each drop two replays.
+    assert_eq!(sim.stats_sum(|s| s.team_replayed), 8);
+    assert!(
+        sim.all_in(GameState::Set),
+        "one robot's whistle, replayed, is still one"
+    );
+}
+
+#[test]
+fn signals_of_a_penalised_player_count_for_nothing() {
+    let mut sim = Sim::new(5, |_| {});
+    sim.penalise(3, Penalty::PlayerPushing);
+    sim.penalise(4, Penalty::PlayerPushing);
+    sim.set_state(State::Set);
+    for (p, c) in [(3, 1), (4, 1), (3, 2), (4, 2)] {
+        sim.team_from(robot_ip(p), &whistle_message(p, c, -100));
+    }
+    sim.run_for(300 * MS);
+    assert!(
+        sim.all_in(GameState::Set),
+        "penalised robots moved the team"
+    );
+    assert!(sim.stats_sum(|s| s.team_inactive_sender) >= 12);
+}
+
+#[test]
+fn a_message_from_the_future_is_dropped() {
+    let mut sim = Sim::new(5, |_| {});
+    sim.set_state(State::Set);
+    for (p, c) in [(2, 1), (3, 1)] {
+        sim.team_from(robot_ip(p), &whistle_message(p, c, 60_000));
+    }
+    sim.run_for(300 * MS);
+    assert!(sim.all_in(GameState::Set));
+    assert_eq!(sim.stats_sum(|s| s.team_future), 8);
+}
+
+#[test]
+fn a_flood_of_fake_teammates_leaves_the_budget_and_our_announcements_intact() {
+    let mut sim = Sim::new(5, |_| {});
+    sim.set_state(State::Set);
+    let budget_before = sim.robots[0].budget_left();
+    // Thousands of valid-looking messages: from foreign addresses, and from the teammates'
+    // own addresses but replayed.
+    let replay = whistle_message(2, 1, -20_000);
+    for c in 0..2_000u16 {
+        sim.team_from(
+            IpAddr::V4(Ipv4Addr::new(10, 0, TEAM, 200)),
+            &whistle_message(3, c, 0),
+        );
+        sim.team_from(robot_ip(2), &replay);
+    }
+    assert_eq!(
+        sim.robots[0].budget_left(),
+        budget_before,
+        "the flood spent our budget"
+    );
+    let sent_before = sim.sent.len();
+    sim.whistle(1, 0.9);
+    sim.whistle(4, 0.9);
+    sim.run_for(400 * MS);
+    assert!(sim.all_in(GameState::Playing));
+    assert!(
+        sim.sent[sent_before..].iter().any(|(p, _)| *p == 1),
+        "player 1's announcement was refused"
+    );
 }

@@ -1,0 +1,207 @@
+//! The whistle policy: which whistles matter (SET → kick-off, PLAYING → goal, no stale or
+//! consumed detections), this robot's and its teammates' detections, the field test (is it
+//! our referee's whistle?) and the team's agreement. The decision it leads to is made in
+//! [`crate::service`].
+
+use refsense_msgs::{RobotPose, WhistleEvent};
+use refsense_spl::field::WhistleVerdict;
+use refsense_spl::{GamePhase, State, WhistleAnnouncement};
+
+use crate::config::{FieldConfig, WhistleConfig};
+use crate::consensus::{Agreement, WhistleConsensus, WhistleDetection};
+use crate::gc::GcView;
+use crate::service::Stats;
+use crate::time::ms;
+use crate::whistle_source::WhistleSources;
+
+/// How long a whistle heard before this robot saw SET/PLAYING waits for that packet.
+const STATE_WAIT_MS: u64 = 1_500;
+
+#[derive(Debug)]
+pub struct WhistlePolicy {
+    config: WhistleConfig,
+    /// This robot's player number.
+    me: u8,
+    consensus: WhistleConsensus,
+    sources: WhistleSources,
+    /// Detections before this are stale (state change or rollback).
+    since_ns: u64,
+    /// Detections up to here belong to a whistle the team already acted on.
+    consumed_ns: u64,
+}
+
+impl WhistlePolicy {
+    pub fn new(config: WhistleConfig, field: FieldConfig, me: u8) -> WhistlePolicy {
+        WhistlePolicy {
+            me,
+            consensus: WhistleConsensus::new(config.clone()),
+            sources: WhistleSources::new(field),
+            config,
+            since_ns: 0,
+            consumed_ns: 0,
+        }
+    }
+
+    pub fn consensus(&self) -> &WhistleConsensus {
+        &self.consensus
+    }
+
+    /// A whistle matters in SET (kick-off) and PLAYING (goal), outside penalty shoot-outs and
+    /// timeouts, and only if it is newer than the state (no stale detections).
+    pub fn matters(&self, gc: Option<&GcView>, time_ns: u64) -> bool {
+        gc.is_some_and(|gc| {
+            matches!(gc.state, State::Set | State::Playing)
+                && matches!(gc.game_phase, GamePhase::Normal | GamePhase::Overtime)
+                && time_ns >= self.since_ns
+        })
+    }
+
+    /// Whether a whistle at `time_ns` may still turn out to matter: this robot may simply not
+    /// have received the packet announcing SET or PLAYING yet (lost packets).
+    pub fn may_matter(&self, gc: Option<&GcView>, time_ns: u64, now_ns: u64) -> bool {
+        gc.is_some_and(|gc| {
+            matches!(
+                gc.state,
+                State::Standby | State::Ready | State::Set | State::Playing
+            ) && matches!(gc.game_phase, GamePhase::Normal | GamePhase::Overtime)
+                && time_ns >= self.since_ns
+                && now_ns < time_ns + ms(STATE_WAIT_MS)
+        })
+    }
+
+    /// The GameController moved on at `changed_at_ns`: older detections are stale, and so is a
+    /// whistle the team already acted on (its late copies included).
+    pub fn on_state_change(&mut self, changed_at_ns: u64) {
+        self.since_ns = changed_at_ns.max(self.consumed_ns);
+        self.consensus.forget_before(self.since_ns);
+    }
+
+    /// A whistle override was rolled back: only whistles from now on count; `forget` also
+    /// drops every detection held (the referee's whistle was not what the team heard).
+    pub fn restart(&mut self, now_ns: u64, forget: bool) {
+        if forget {
+            self.consensus.clear();
+        }
+        self.since_ns = now_ns;
+    }
+
+    /// This robot's whistle event: the detection to add and announce, or `None` (too weak,
+    /// not a moment a whistle matters, or not from our field; counted in `stats`).
+    pub fn own(
+        &mut self,
+        now_ns: u64,
+        e: &WhistleEvent,
+        gc: Option<&GcView>,
+        overridden: bool,
+        pose: Option<RobotPose>,
+        stats: &mut Stats,
+    ) -> Option<WhistleDetection> {
+        // whistle-inference announces a whistle at its onset and again when it ends, with the
+        // same start: the team acts on the first; the second only replaces the detection (one
+        // per player within the consensus window) or meets the override it caused (policies
+        // test `the_team_acts_on_whistle_onsets...`).
+        if e.confidence < self.config.min_confidence
+            || overridden
+            || !(self.matters(gc, e.start_ns) || self.may_matter(gc, e.start_ns, now_ns))
+        {
+            stats.signals_ignored += 1;
+            return None;
+        }
+        let (verdict, sighting) = self.sources.judge_own(pose, e);
+        if let WhistleVerdict::NotOurs(why) = verdict {
+            stats.whistles_not_ours += 1;
+            tracing::info!(
+                why,
+                azimuth_deg = e.azimuth().map(f32::to_degrees),
+                distance_m = e.distance(),
+                "whistle is not from our field: not announced"
+            );
+            return None;
+        }
+        let d = WhistleDetection {
+            player: self.me,
+            time_ns: e.start_ns,
+            confidence: e.confidence.clamp(0.0, 1.0),
+            channels_voted: (e.channel_mask.count_ones() as u8).min(8),
+            channels_used: e.channels_used.clamp(e.channel_mask.count_ones() as u8, 8),
+            sighting,
+            direction_confidence: e.direction_confidence.clamp(0.0, 1.0),
+        };
+        self.consensus.add(d);
+        Some(d)
+    }
+
+    /// A teammate's announced whistle, heard at local `time_ns` (not in the future: the
+    /// caller checks). Returns whether it was added.
+    pub fn teammate(
+        &mut self,
+        player: u8,
+        time_ns: u64,
+        w: &WhistleAnnouncement,
+        stats: &mut Stats,
+    ) -> bool {
+        let sighting = w.source.as_ref().map(refsense_spl::WhistleSource::sighting);
+        let verdict = sighting
+            .as_ref()
+            .map_or(WhistleVerdict::Ours, |s| self.sources.judge_teammate(s));
+        if let WhistleVerdict::NotOurs(why) = verdict {
+            stats.whistles_not_ours += 1;
+            tracing::info!(player, why, "teammate's whistle is not from our field");
+            false
+        } else {
+            self.consensus.add(WhistleDetection {
+                player,
+                time_ns,
+                confidence: w.confidence,
+                channels_voted: w.channels_voted,
+                channels_used: w.channels_used,
+                sighting,
+                direction_confidence: w.source.map_or(0.0, |s| s.confidence()),
+            });
+            true
+        }
+    }
+
+    /// The first agreement of the active robots whose bearings do not put it off our field,
+    /// when a whistle matters now. An agreement that is off our field is forgotten (so a later
+    /// whistle, our referee's, can still agree); `rejected` tells the caller one was.
+    pub fn agreement(
+        &mut self,
+        now_ns: u64,
+        gc: Option<&GcView>,
+        active_mask: u32,
+        stats: &mut Stats,
+        rejected: &mut bool,
+    ) -> Option<Agreement> {
+        if !self.matters(gc, now_ns) {
+            return None;
+        }
+        self.consensus.expire(now_ns);
+        loop {
+            let a = self.consensus.agreement(active_mask, self.since_ns)?;
+            match self.sources.judge_team(&a.sightings()) {
+                WhistleVerdict::Ours => return Some(a),
+                WhistleVerdict::NotOurs(why) => {
+                    stats.whistles_not_ours += 1;
+                    tracing::info!(
+                        supporters = a.supporters,
+                        why,
+                        "the team's bearings put the whistle off our field"
+                    );
+                    self.consensus.forget_agreement(&a);
+                    *rejected = true;
+                }
+            }
+        }
+    }
+
+    /// The team acted on agreement `a`: its detections (and late copies within
+    /// `refractory_ms`) must not act again.
+    pub fn consume(&mut self, a: &Agreement, refractory_ms: u64) {
+        self.consumed_ns = a.time_ns + ms(self.config.window_ms.max(refractory_ms));
+    }
+
+    pub fn gc_delay_ms(&self) -> u64 {
+        self.config.gc_delay_ms
+    }
+}
