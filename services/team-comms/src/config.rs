@@ -266,6 +266,9 @@ pub struct TestConfig {
     pub inject_bind: String,
     /// Print every decision change and every sent team message as a JSON line on stdout.
     pub print_events: bool,
+    /// With `print_events`: also print the counters (a `stats` line) this often; 0 = only
+    /// when the service stops.
+    pub stats_interval_ms: u64,
     /// Do not use iceoryx2 (no whistle/gesture subscriptions, no decision publisher).
     pub no_iceoryx: bool,
 }
@@ -411,6 +414,22 @@ mod tests {
         ] {
             let e = Config::from_toml(text).unwrap().validate().unwrap_err();
             assert!(e.contains(key), "{text}: {e}");
+        }
+    }
+
+    #[test]
+    fn inject_bind_must_be_loopback() {
+        let mut c = Config::default();
+        for ok in ["127.0.0.1:5000", "[::1]:5000"] {
+            c.test.inject_bind = ok.into();
+            c.validate().unwrap();
+        }
+        for bad in ["0.0.0.0:5000", "10.0.24.1:5000", "127.0.0.1"] {
+            c.test.inject_bind = bad.into();
+            assert!(
+                c.validate().unwrap_err().contains("test.inject_bind"),
+                "{bad}"
+            );
         }
     }
 

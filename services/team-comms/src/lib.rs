@@ -11,6 +11,7 @@ pub mod decision;
 pub mod decode;
 pub mod gc;
 pub mod gesture;
+mod hooks;
 pub mod outbox;
 pub mod pose;
 pub mod run;

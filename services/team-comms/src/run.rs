@@ -10,167 +10,27 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use refsense_msgs::{
-    DecisionSource, GameState, GameStateDecision, Gesture, GestureEvent, Header, RobotPose,
-    WhistleEvent, monotonic_ns,
+    DecisionSource, GameState, GameStateDecision, GestureEvent, Header, RobotPose, WhistleEvent,
+    monotonic_ns,
 };
-use serde::Deserialize;
 
 use crate::config::Config;
+use crate::hooks::{Loss, injected_event};
 use crate::service::{Input, TeamComms};
-
-const MS: u64 = 1_000_000;
+use crate::time::NS_PER_MS as MS;
 
 /// Datagrams and events waiting for the main loop. A sender flooding a port faster than the
-/// loop handles packets fills this; further datagrams are dropped and counted (the queue used
-/// to be unbounded: a flood grew memory without limit).
+/// loop handles packets fills this; further datagrams are dropped and counted, so a flood
+/// cannot grow memory.
 const RX_QUEUE: usize = 1024;
 
-enum Event {
+pub(crate) enum Event {
     Control(Vec<u8>, SocketAddr, u64),
     Team(Vec<u8>, SocketAddr, u64),
     Whistle(Header, WhistleEvent, u64),
     Gesture(Header, GestureEvent, u64),
     Pose(RobotPose, u64),
     Stop,
-}
-
-/// Simulated receive loss (test hook): xorshift64*, deterministic per seed.
-#[derive(Debug)]
-struct Loss {
-    probability: f64,
-    state: u64,
-}
-
-impl Loss {
-    fn new(probability: f64, seed: u64) -> Loss {
-        Loss {
-            probability,
-            state: seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1,
-        }
-    }
-
-    fn drop_next(&mut self) -> bool {
-        if self.probability <= 0.0 {
-            return false;
-        }
-        self.state ^= self.state >> 12;
-        self.state ^= self.state << 25;
-        self.state ^= self.state >> 27;
-        let r = self.state.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11;
-        (r as f64 / (1u64 << 53) as f64) < self.probability
-    }
-}
-
-/// A whistle or gesture injected as a JSON line over loopback UDP (tests, demo).
-#[derive(Debug, Deserialize)]
-#[serde(rename_all = "snake_case", deny_unknown_fields)]
-enum Injected {
-    Whistle {
-        #[serde(default)]
-        age_ms: u64,
-        confidence: f32,
-        #[serde(default = "four")]
-        channels_voted: u8,
-        #[serde(default = "four")]
-        channels_used: u8,
-        /// Head-frame direction, degrees counter-clockwise; absent = no direction.
-        #[serde(default)]
-        azimuth_deg: Option<f32>,
-        #[serde(default)]
-        distance_m: Option<f32>,
-    },
-    /// The robot's field pose, as its software would publish on `robot/pose`.
-    Pose {
-        x_m: f32,
-        y_m: f32,
-        theta_rad: f32,
-        #[serde(default = "full")]
-        confidence: f32,
-        #[serde(default)]
-        head_yaw_rad: f32,
-    },
-    Gesture {
-        kind: String,
-        #[serde(default)]
-        age_ms: u64,
-        probability: f32,
-    },
-    Stop,
-}
-
-fn four() -> u8 {
-    4
-}
-
-fn full() -> f32 {
-    1.0
-}
-
-fn injected_event(line: &[u8], now_ns: u64) -> Result<Event> {
-    let injected: Injected = serde_json::from_slice(line).context("invalid injected event")?;
-    Ok(match injected {
-        Injected::Whistle {
-            age_ms,
-            confidence,
-            channels_voted,
-            channels_used,
-            azimuth_deg,
-            distance_m,
-        } => {
-            let start_ns = now_ns.saturating_sub(age_ms.saturating_mul(MS));
-            let e = WhistleEvent {
-                start_ns,
-                end_ns: now_ns,
-                confidence,
-                channel_mask: ((1u16 << channels_voted.min(8)) - 1) as u8,
-                channels_used,
-                azimuth_rad: azimuth_deg.map_or(0.0, f32::to_radians),
-                direction_confidence: if azimuth_deg.is_some() { 1.0 } else { 0.0 },
-                distance_m: distance_m.unwrap_or(0.0),
-                ..WhistleEvent::default()
-            };
-            Event::Whistle(Header::captured(start_ns, 0), e, now_ns)
-        }
-        Injected::Gesture {
-            kind,
-            age_ms,
-            probability,
-        } => {
-            let gesture = Gesture::ALL
-                .into_iter()
-                .find(|g| g.name() == kind)
-                .with_context(|| format!("unknown gesture {kind:?}"))?;
-            let first = now_ns.saturating_sub(age_ms * MS);
-            let e = GestureEvent {
-                first_frame_ns: first,
-                last_frame_ns: now_ns,
-                frames: 4,
-                probability,
-                gesture: gesture as u8,
-                _reserved: [0; 7],
-            };
-            Event::Gesture(Header::captured(first, 0), e, now_ns)
-        }
-        Injected::Pose {
-            x_m,
-            y_m,
-            theta_rad,
-            confidence,
-            head_yaw_rad,
-        } => Event::Pose(
-            RobotPose {
-                x_m,
-                y_m,
-                theta_rad,
-                confidence,
-                head_yaw_rad,
-                ball_age_s: -1.0,
-                ..RobotPose::default()
-            },
-            now_ns,
-        ),
-        Injected::Stop => Event::Stop,
-    })
 }
 
 fn spawn_udp_reader(
@@ -365,7 +225,7 @@ fn bind(addr: &str, what: &str) -> Result<UdpSocket> {
     Ok(socket)
 }
 
-/// Runs the service until SIGTERM/SIGINT (or an injected `stop`).
+/// Runs the service until SIGTERM/SIGINT.
 pub fn run(config: Config) -> Result<()> {
     config
         .validate()
@@ -466,8 +326,16 @@ pub fn run(config: Config) -> Result<()> {
         "team-comms running"
     );
     let print = config.test.print_events;
+    let stats_every_ns = config.test.stats_interval_ms.saturating_mul(MS);
+    let mut next_stats_ns = 0;
     let status_port = config.network.status_port;
     let mut logic = TeamComms::new(config);
+    let stats_line = |logic: &TeamComms, overflow: u64| {
+        serde_json::json!({
+            "event": "stats", "player": player, "stats": logic.stats,
+            "rx_queue_overflow": overflow, "budget_left": logic.budget_left(),
+        })
+    };
     loop {
         if stop.load(Ordering::Relaxed) {
             break;
@@ -478,6 +346,10 @@ pub fn run(config: Config) -> Result<()> {
             break;
         }
         let now = monotonic_ns();
+        if print && stats_every_ns > 0 && now >= next_stats_ns {
+            print_line(&stats_line(&logic, overflow.load(Ordering::Relaxed)));
+            next_stats_ns = now + stats_every_ns;
+        }
         let wait = Duration::from_nanos(logic.next_deadline_ns(now).saturating_sub(now))
             .min(Duration::from_millis(100));
         let (input_header, out) = match rx.recv_timeout(wait) {
@@ -556,10 +428,7 @@ pub fn run(config: Config) -> Result<()> {
     }
     let rx_queue_overflow = overflow.load(Ordering::Relaxed);
     if print {
-        print_line(&serde_json::json!({
-            "event": "stats", "player": player, "stats": logic.stats,
-            "rx_queue_overflow": rx_queue_overflow,
-        }));
+        print_line(&stats_line(&logic, rx_queue_overflow));
     }
     tracing::info!(stats = ?logic.stats, rx_queue_overflow, "team-comms stopped");
     // Unblocks an iceoryx2 thread waiting on a full queue, so the join below cannot hang.
@@ -580,33 +449,4 @@ fn libc_sigterm() -> i32 {
 
 fn libc_sigint() -> i32 {
     signal_hook::consts::SIGINT
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn simulated_loss_drops_about_the_configured_fraction() {
-        let mut l = Loss::new(0.3, 42);
-        let dropped = (0..10_000).filter(|_| l.drop_next()).count();
-        assert!((2_700..3_300).contains(&dropped), "{dropped}");
-    }
-
-    #[test]
-    fn injected_lines_become_events() {
-        let e = injected_event(br#"{"whistle":{"confidence":0.9}}"#, 1_000 * MS).unwrap();
-        assert!(matches!(e, Event::Whistle(_, w, _) if w.channel_mask == 0b1111));
-        let e = injected_event(
-            br#"{"gesture":{"kind":"ready","probability":0.8,"age_ms":100}}"#,
-            1_000 * MS,
-        )
-        .unwrap();
-        assert!(matches!(e, Event::Gesture(_, g, _) if g.first_frame_ns == 900 * MS));
-        assert!(injected_event(br#"{"gesture":{"kind":"wave","probability":0.8}}"#, 0).is_err());
-        assert!(matches!(
-            injected_event(br#""stop""#, 0).unwrap(),
-            Event::Stop
-        ));
-    }
 }

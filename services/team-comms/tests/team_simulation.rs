@@ -169,6 +169,14 @@ fn run_gc(gc: Arc<Gc>, socket: UdpSocket, monitor: UdpSocket, control_ports: Vec
     });
 }
 
+/// Asks a robot to stop (it prints its stats and exits 0).
+fn sigterm(robot: &Robot) {
+    // SAFETY: kill(2) on our own child's pid; no memory is shared.
+    unsafe {
+        libc::kill(robot.child.id() as i32, libc::SIGTERM);
+    }
+}
+
 fn inject(robot: &Robot, line: &str) {
     let s = UdpSocket::bind("127.0.0.1:0").unwrap();
     s.send_to(line.as_bytes(), &robot.inject).unwrap();
@@ -201,7 +209,7 @@ fn wait_until(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) -> bo
 /// Everything the robots printed (after asking them for their stats), for the failure message.
 fn dump(robots: &[Robot]) -> String {
     for r in robots {
-        inject(r, r#""stop""#);
+        sigterm(r);
     }
     std::thread::sleep(Duration::from_millis(500));
     let mut s = String::new();
@@ -349,7 +357,7 @@ fn five_robots_agree_on_referee_signals_despite_loss_within_the_budget() {
     }
 
     for x in r {
-        inject(x, r#""stop""#);
+        sigterm(x);
     }
     let elapsed = started.elapsed();
     let mut team = team;
