@@ -6,7 +6,6 @@
 //! GameController afterwards. A silent GameController: team-comms keeps running on the last
 //! state it was told and follows the GameController again when it comes back.
 
-use std::io::Read as _;
 use std::net::UdpSocket;
 use std::process::{Command, Stdio};
 use std::sync::Arc;
@@ -17,10 +16,10 @@ use refsense_spl::{
     ControlKind, ControlPacket, GestureAnnouncement, GestureKind, State, StatusPacket, TeamMessage,
     TimeReference, WhistleAnnouncement,
 };
+use refsense_tests::jsonl::{LiveLines, stat};
 use refsense_tests::pipeline::free_udp_port;
 use refsense_tests::probe::proc_sample;
 use refsense_tests::{Proc, bin, wait_for};
-use serde_json::Value;
 
 const TEAM: u8 = 24;
 
@@ -97,19 +96,20 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
              control_bind = \"127.0.0.1:{control_port}\"\nstatus_port = {status_port}\n\
              status_rate_hz = 2.0\nteam_bind = \"127.0.0.1:{team_port}\"\n\
              team_destinations = [\"127.0.0.1:{sink_port}\"]\n\
-             [test]\nprint_events = true\nno_iceoryx = true\n"
+             [test]\nprint_events = true\nstats_interval_ms = 100\nno_iceoryx = true\n"
         ),
     )
     .unwrap();
     let status = listen_status(status_port);
     let _sink = UdpSocket::bind(("127.0.0.1", sink_port)).unwrap();
-    let child = Command::new(bin("team-comms"))
+    let mut child = Command::new(bin("team-comms"))
         .args(["run", "--config", config.to_str().unwrap()])
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
         .unwrap();
+    let lines = LiveLines::read(child.stdout.take().unwrap());
     let mut tc = Proc {
         name: "team-comms".into(),
         child,
@@ -127,6 +127,9 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
     for _ in 0..20 {
         gc.send_to(&other.encode(), control).unwrap();
     }
+    lines.stats_when("another game's GameController", |v| {
+        stat(v, "control_other_team") == 20 && stat(v, "control_accepted") == 0
+    });
     std::thread::sleep(Duration::from_millis(1200));
     assert_eq!(
         status.count.load(Ordering::Relaxed),
@@ -151,6 +154,7 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
         .is_some(),
         "no status packet for our own GameController"
     );
+    lines.stats_when("our GameController", |v| stat(v, "control_accepted") == 1);
 
     // The wrong senders and the wrong ports.
     let foreign = TeamMessage {
@@ -169,11 +173,19 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
         peer.send_to(&teammate(2, i, 0, false), control).unwrap(); // team msg on the control port
         gc.send_to(&monitor.encode(), control).unwrap(); // monitor packet: control_invalid
     }
+    let s = lines.stats_when("the wrong senders and ports", |v| {
+        stat(v, "team_other_team") == 10
+            && stat(v, "team_invalid") == 20
+            && stat(v, "team_own_echo") == 10
+            && stat(v, "control_invalid") == 20
+    });
+    assert_eq!(stat(&s, "team_accepted"), 0, "{s}");
+    assert_eq!(stat(&s, "control_accepted"), 1, "{s}");
     for i in 0..3u16 {
         peer.send_to(&teammate(2, 100 + i, -5, false), team)
             .unwrap(); // a real teammate
     }
-    std::thread::sleep(Duration::from_millis(300));
+    lines.stats_when("a real teammate", |v| stat(v, "team_accepted") == 3);
 
     // The flood: two senders as fast as they can for 3 s, one per port.
     let rss_before = proc_sample(pid).unwrap().rss_kib;
@@ -229,6 +241,15 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
         "RSS grew from {rss_before} to {rss_max} KiB during the flood"
     );
 
+    // The flood was read and dropped: team messages from the teammate with a future whistle
+    // (or a replayed counter), junk on both ports, another game's packets.
+    let s = lines.stats_when("the flood", |v| {
+        stat(v, "team_future") + stat(v, "team_replayed") > 0
+            && stat(v, "team_invalid") > 20
+            && stat(v, "control_other_team") > 20
+    });
+    assert_eq!(stat(&s, "team_accepted"), 3, "the flood was accepted: {s}");
+
     // It still serves the GameController.
     let answered = status.count.load(Ordering::Relaxed);
     send_gc(&mut packet);
@@ -250,38 +271,24 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
         "team-comms exited with the GameController silent"
     );
     let status_while_silent = status.count.load(Ordering::Relaxed) - silent_from;
+    assert!(
+        status_while_silent >= 8,
+        "status packets stopped while the GameController was silent: {status_while_silent} in 6 s at 2/s"
+    );
+    assert_eq!(
+        lines.latest("decision").expect("a decision")["gc_state"],
+        "PLAYING",
+        "the last state was not kept while the GameController was silent"
+    );
     packet.state = State::Ready;
     send_gc(&mut packet);
     std::thread::sleep(Duration::from_millis(500));
 
     tc.terminate();
     assert!(tc.wait(Duration::from_secs(5)).success());
-    let mut out = String::new();
-    tc.child
-        .stdout
-        .take()
-        .unwrap()
-        .read_to_string(&mut out)
-        .unwrap();
-    let lines: Vec<Value> = out
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect();
-    let last_decision = lines
-        .iter()
-        .rev()
-        .find(|v| v["event"] == "decision")
-        .expect("a decision");
+    let last_decision = lines.latest("decision").expect("a decision");
     assert_eq!(last_decision["gc_state"], "READY", "{last_decision}");
-    let stats_line = lines.iter().find(|v| v["event"] == "stats").expect("stats");
-    let s = &stats_line["stats"];
-    let n = |k: &str| s[k].as_u64().unwrap();
-    assert!(n("control_other_team") >= 20, "{s}");
-    assert!(n("control_invalid") >= 20, "{s}");
-    assert!(n("team_other_team") >= 10, "{s}");
-    assert!(n("team_invalid") >= 20, "{s}");
-    assert!(n("team_own_echo") >= 10, "{s}");
-    assert!(n("team_accepted") >= 3, "{s}");
+    let s = lines.latest("stats").expect("the final stats");
     let counted: u64 = [
         "control_accepted",
         "control_invalid",
@@ -290,17 +297,21 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
         "team_invalid",
         "team_other_team",
         "team_own_echo",
+        "team_future",
+        "team_replayed",
     ]
     .iter()
-    .map(|k| n(k))
-    .sum::<u64>()
-        + stats_line["rx_queue_overflow"].as_u64().unwrap_or(0);
+    .map(|k| stat(&s, k))
+    .sum();
+    // What the kernel's socket buffers dropped never reached team-comms; what did was counted.
+    assert!(
+        counted > 100 && counted <= flood_sent + 200,
+        "counted {counted} of {flood_sent} flood datagrams: {s}"
+    );
     eprintln!(
         "flood: {flood_sent} datagrams in 3 s; team-comms counted {counted} datagrams in all \
-         (the rest never left the kernel's socket buffer), {} of them dropped on its full \
-         queue; RSS {rss_before} -> max {rss_max} -> {rss_after} KiB; \
-         {status_while_silent} status packets while the GameController was silent 6 s; \
-         stats {s}",
-        stats_line["rx_queue_overflow"]
+         (the rest never left the kernel's socket buffer); RSS {rss_before} -> max {rss_max} -> \
+         {rss_after} KiB; {status_while_silent} status packets while the GameController was \
+         silent 6 s"
     );
 }
