@@ -154,7 +154,7 @@ fn team_comms_listens_only_to_its_game_controller_and_its_teammates() {
     let mut packet = ControlPacket::new_game(TEAM, 5, 3);
     packet.state = State::Set;
     packet.teams[0].message_budget = 100;
-    let mut send_gc = |socket: &UdpSocket, packet: &mut ControlPacket| {
+    let send_gc = |socket: &UdpSocket, packet: &mut ControlPacket| {
         socket.send_to(&packet.encode(), control).unwrap();
         packet.packet_number = packet.packet_number.wrapping_add(1);
     };
