@@ -1,11 +1,7 @@
 //! Status packet parser: never panics; what it accepts re-encodes to the same bytes.
+//! The checks live in `refsense_fuzzing::status`, which the workspace's corpus test also runs.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use refsense_spl::StatusPacket;
 
-fuzz_target!(|data: &[u8]| {
-    if let Ok(s) = StatusPacket::parse(data) {
-        assert_eq!(&s.encode().expect("accepted packets encode")[..], data);
-    }
-});
+fuzz_target!(|data: &[u8]| refsense_fuzzing::status(data));

@@ -1,16 +1,7 @@
-//! `team-comms`' config (TOML): any text parses or is rejected, and validation never panics.
+//! `team-comms`' config (TOML): parses or is rejected; validation never panics.
+//! The checks live in `refsense_fuzzing::team_config`, which the workspace's corpus test also runs.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
 
-fuzz_target!(|data: &[u8]| {
-    let Ok(text) = std::str::from_utf8(data) else {
-        return;
-    };
-    if let Ok(c) = team_comms::config::Config::from_toml(text)
-        && c.validate().is_ok()
-    {
-        assert!((1..=20).contains(&c.player_number));
-        let _ = c.team_port();
-    }
-});
+fuzz_target!(|data: &[u8]| refsense_fuzzing::team_config(data));
