@@ -21,16 +21,10 @@ fn truncated(dir: &Path, model: &Path) -> PathBuf {
 
 fn refuses(binary: &str, args: &[&str], bad: &Path, expected: &str) {
     let mut cmd = Command::new(bin(binary));
-    cmd.args(args);
-    let child = cmd
+    cmd.args(args)
         .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut p = Proc {
-        name: binary.into(),
-        child,
-    };
+        .stderr(std::process::Stdio::piped());
+    let mut p = Proc::spawn(binary, cmd);
     // Fails at start: long before the first input would arrive.
     let status = p.wait(Duration::from_secs(60));
     let mut stderr = String::new();
@@ -120,4 +114,42 @@ fn truncated_or_wrongly_shaped_models_are_refused_at_start_naming_file_and_shape
         &whistle,
         "[1, 20]",
     );
+}
+
+#[test]
+fn without_a_model_argument_and_no_models_directory_the_services_exit_naming_where_they_looked() {
+    isolate("nomodels");
+    let empty = tempfile::tempdir().unwrap();
+    for (binary, file) in [
+        ("whistle-inference", "whistle/whistle-ckcnn-tiny.onnx"),
+        (
+            "pose-inference",
+            "movenet/movenet-singlepose-lightning-v4.onnx",
+        ),
+    ] {
+        let mut cmd = Command::new(bin(binary));
+        cmd.env("REFSENSE_MODELS", empty.path())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped());
+        let mut p = Proc::spawn(binary, cmd);
+        let status = p.wait(Duration::from_secs(60));
+        let mut stderr = String::new();
+        use std::io::Read as _;
+        p.child
+            .stderr
+            .take()
+            .unwrap()
+            .read_to_string(&mut stderr)
+            .unwrap();
+        assert!(
+            !status.success() && status.code() != Some(101),
+            "{binary}: {status} {stderr}"
+        );
+        let searched = empty.path().join(file);
+        assert!(
+            stderr.contains(&searched.display().to_string()) && stderr.contains("REFSENSE_MODELS"),
+            "{binary}: the error does not name {} and REFSENSE_MODELS: {stderr}",
+            searched.display()
+        );
+    }
 }

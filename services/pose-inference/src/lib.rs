@@ -14,16 +14,15 @@ pub mod temporal;
 
 use std::path::PathBuf;
 
-/// Default model locations: relative to the working directory (the repository root, as the
-/// demo runs), else the source tree this binary was built from.
-pub fn default_model(relative: &str) -> PathBuf {
-    let here = PathBuf::from(relative);
-    if here.is_file() {
-        return here;
-    }
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../..")).join(relative)
+/// A shipped model (`MOVENET_MODEL`, `GESTURE_MODEL`), found at run time
+/// (`refsense_models::find`: `$REFSENSE_MODELS`, `./models`, or beside the executable's
+/// install or target directory); the error names every place searched.
+pub fn default_model(in_checkout: &str) -> anyhow::Result<PathBuf> {
+    let relative = in_checkout.strip_prefix("models/").unwrap_or(in_checkout);
+    Ok(refsense_models::find(relative)?)
 }
 
+/// The shipped models' paths in a checkout (tests join them to the repository root).
 pub const MOVENET_MODEL: &str = "models/movenet/movenet-singlepose-lightning-v4.onnx";
 pub const GESTURE_MODEL: &str = "models/gesture/gesture-mlp.onnx";
 

@@ -79,14 +79,14 @@ fn main() -> std::process::ExitCode {
         max_gap_ns: args.max_gap_ms * 1_000_000,
     };
     let load = || {
-        let movenet = args
-            .movenet
-            .clone()
-            .unwrap_or_else(|| default_model(MOVENET_MODEL));
-        let mlp = args
-            .gesture_model
-            .clone()
-            .unwrap_or_else(|| default_model(GESTURE_MODEL));
+        let movenet = match args.movenet.clone() {
+            Some(p) => p,
+            None => default_model(MOVENET_MODEL)?,
+        };
+        let mlp = match args.gesture_model.clone() {
+            Some(p) => p,
+            None => default_model(GESTURE_MODEL)?,
+        };
         PosePipeline::load(&movenet, &mlp)
     };
     let result = match args.command {

@@ -19,7 +19,8 @@ pub use direction::{Direction, DirectionAccumulator, DirectionConfig, MicArray};
 pub use model::WhistleModel;
 use refsense_msgs::WhistleEvent;
 
-/// The shipped model, resolved in the source tree so a fresh clone's demo finds it.
+/// The shipped model in this source tree (tests, benchmarks, examples; the binary looks it up
+/// at run time: [`model_path`]).
 pub const DEFAULT_MODEL: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/../../models/whistle/whistle-ckcnn-tiny.onnx"
@@ -160,7 +161,16 @@ impl Detector {
     }
 }
 
-/// `--model` or the compiled-in default.
-pub fn model_path(arg: Option<PathBuf>) -> PathBuf {
-    arg.unwrap_or_else(|| PathBuf::from(DEFAULT_MODEL))
+/// The shipped model inside a models directory (`DEFAULT_MODEL` is its place in this source
+/// tree, for the tests and benchmarks).
+pub const DEFAULT_MODEL_NAME: &str = "whistle/whistle-ckcnn-tiny.onnx";
+
+/// `--model`, else the shipped model found at run time (`refsense_models::find`:
+/// `$REFSENSE_MODELS`, `./models`, or beside the executable's install or target directory), so
+/// the binary carries no path of the checkout that built it.
+pub fn model_path(arg: Option<PathBuf>) -> anyhow::Result<PathBuf> {
+    match arg {
+        Some(p) => Ok(p),
+        None => Ok(refsense_models::find(DEFAULT_MODEL_NAME)?),
+    }
 }

@@ -26,9 +26,11 @@ struct Args {
 /// Model and decision settings; threshold and debounce default to the model's MANIFEST.toml.
 #[derive(Debug, ClapArgs)]
 struct Decision {
-    /// ONNX model: input `spectrum` f32 [N, 513], output `probability` f32 [N, 1].
-    #[arg(long, global = true, default_value = whistle_inference::DEFAULT_MODEL)]
-    model: PathBuf,
+    /// ONNX model: input `spectrum` f32 [N, 513], output `probability` f32 [N, 1] (default:
+    /// whistle/whistle-ckcnn-tiny.onnx in $REFSENSE_MODELS, ./models, or the models/ directory
+    /// beside the install or the target directory).
+    #[arg(long, global = true)]
+    model: Option<PathBuf>,
     /// Per-channel frame probability at which a channel votes (default: manifest).
     #[arg(long, global = true)]
     threshold: Option<f32>,
@@ -80,7 +82,8 @@ fn parse_triple(s: &str) -> Result<[f32; 3], String> {
 
 impl Decision {
     fn detector(&self) -> anyhow::Result<Detector> {
-        let (mut c, source) = config_for(&self.model)?;
+        let path = whistle_inference::model_path(self.model.clone())?;
+        let (mut c, source) = config_for(&path)?;
         let set = |dst: &mut f32, v: Option<f32>| {
             if let Some(v) = v {
                 *dst = v;
@@ -94,8 +97,8 @@ impl Decision {
         c.hangover_frames = self.hangover_frames.unwrap_or(c.hangover_frames);
         c.refractory_s = self.refractory_s.unwrap_or(c.refractory_s);
         c.max_event_s = self.max_event_s.unwrap_or(c.max_event_s);
-        let model = WhistleModel::load(&self.model)?;
-        tracing::info!(model = %self.model.display(), settings = %source, config = ?c, "model loaded");
+        let model = WhistleModel::load(&path)?;
+        tracing::info!(model = %path.display(), settings = %source, config = ?c, "model loaded");
         let mut det = Detector::new(model, c);
         if let Some(m) = &self.mic_positions {
             det.direction_config.mics = m.clone();
