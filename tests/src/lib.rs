@@ -1,10 +1,13 @@
-//! Helpers for tests that start the real service binaries: where the binaries are, an isolated
-//! iceoryx2 prefix per test, children that are always killed, and waiting with a hard timeout.
+//! The test kit of every test that starts real binaries (this crate's multi-process tests, the
+//! services' own process tests and benches, as a dev-dependency): where the binaries are, an
+//! isolated iceoryx2 prefix per test, [`Proc`], the one guard of a child process (stopped on
+//! every exit path), JSON-lines output, and waiting with a hard timeout.
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+pub mod flat;
 pub mod pipeline;
 pub mod probe;
 
@@ -73,7 +76,9 @@ pub fn isolate(test: &str) -> String {
     prefix
 }
 
-/// A child process that is killed when dropped (also when the test panics).
+/// A child process that is stopped when dropped, also when the test panics: SIGTERM, so it
+/// removes its iceoryx2 resources, then SIGKILL if it is still running after
+/// [`Proc::STOP_GRACE`].
 #[derive(Debug)]
 pub struct Proc {
     pub name: String,
@@ -81,17 +86,54 @@ pub struct Proc {
 }
 
 impl Proc {
+    /// How long [`Proc::stop`] and the drop wait after SIGTERM before SIGKILL.
+    pub const STOP_GRACE: Duration = Duration::from_secs(3);
+
+    /// Starts workspace binary `name` with `args` (stdout piped, stderr inherited).
     pub fn start(name: &str, args: &[&str]) -> Proc {
-        let child = Command::new(bin(name))
-            .args(args)
+        let mut cmd = Command::new(bin(name));
+        cmd.args(args)
             .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
+            .stderr(Stdio::inherit());
+        Proc::spawn(name, cmd)
+    }
+
+    /// Starts `cmd` as the guarded child called `name` (any program, any stdio).
+    pub fn spawn(name: &str, mut cmd: Command) -> Proc {
+        let child = cmd
             .spawn()
             .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
         Proc {
             name: name.into(),
             child,
         }
+    }
+
+    /// Like [`Proc::start`], but the child's stderr (and that of the processes it starts) is
+    /// copied line by line to this process's stderr by a thread, and the lines for which
+    /// `keep` is true are collected in the returned list (log lines a test asserts on).
+    pub fn start_teeing_stderr(
+        name: &str,
+        args: &[&str],
+        keep: fn(&str) -> bool,
+    ) -> (Proc, std::sync::Arc<std::sync::Mutex<Vec<String>>>) {
+        use std::io::BufRead as _;
+        let mut cmd = Command::new(bin(name));
+        cmd.args(args).stdout(Stdio::piped()).stderr(Stdio::piped());
+        let mut p = Proc::spawn(name, cmd);
+        let stderr = p.child.stderr.take().expect("stderr is piped");
+        let kept = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let out = kept.clone();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stderr).lines() {
+                let Ok(line) = line else { break };
+                eprintln!("{line}");
+                if keep(&line) {
+                    out.lock().expect("log list lock").push(line);
+                }
+            }
+        });
+        (p, kept)
     }
 
     pub fn pid(&self) -> u32 {
@@ -121,14 +163,30 @@ impl Proc {
         // SAFETY: kill(2) on our own, unreaped child.
         unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
     }
+
+    /// SIGTERM, then SIGKILL after `grace` if it still runs; reaps it. `None` when it had to be
+    /// killed, else its exit status.
+    pub fn stop(&mut self, grace: Duration) -> Option<std::process::ExitStatus> {
+        if let Ok(Some(s)) = self.child.try_wait() {
+            return Some(s);
+        }
+        self.terminate();
+        let deadline = Instant::now() + grace;
+        while Instant::now() < deadline {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                return Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        None
+    }
 }
 
 impl Drop for Proc {
     fn drop(&mut self) {
-        if self.is_running() {
-            let _ = self.child.kill();
-        }
-        let _ = self.child.wait();
+        self.stop(Proc::STOP_GRACE);
     }
 }
 

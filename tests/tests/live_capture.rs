@@ -40,10 +40,7 @@ fn start_capture(args: &[&str], home: Option<&Path>) -> Proc {
         // alsa-lib reads ~/.asoundrc: the test's PCM definitions, for this child only.
         cmd.env("HOME", home);
     }
-    Proc {
-        name: "capture".into(),
-        child: cmd.spawn().expect("start capture"),
-    }
+    Proc::spawn("capture", cmd)
 }
 
 /// Receives chunks for up to `timeout` and returns (chunks whose samples all match the test
@@ -177,20 +174,20 @@ fn alsa_capture_through_the_snd_aloop_loopback_card() {
         None,
     );
     std::thread::sleep(Duration::from_millis(500));
-    let mut play = Command::new("aplay")
-        .args([
-            "-q",
-            "-D",
-            &format!("hw:{card},0"),
-            "-t",
-            "raw",
-            "-f",
-            "S16_LE",
-        ])
-        .args(["-c", "4", "-r", "48000"])
-        .arg(&raw)
-        .spawn()
-        .expect("start aplay");
+    let mut play = Command::new("aplay");
+    play.args([
+        "-q",
+        "-D",
+        &format!("hw:{card},0"),
+        "-t",
+        "raw",
+        "-f",
+        "S16_LE",
+    ])
+    .args(["-c", "4", "-r", "48000"])
+    .arg(&raw);
+    // Stopped on every exit path, like the services.
+    let mut play = Proc::spawn("aplay", play);
     let deadline = Instant::now() + Duration::from_secs(15);
     let mut heard: Vec<Vec<f32>> = vec![Vec::new(); CHANNELS];
     while Instant::now() < deadline && heard[0].len() < RATE as usize {
@@ -203,7 +200,7 @@ fn alsa_capture_through_the_snd_aloop_loopback_card() {
             std::thread::sleep(Duration::from_millis(2));
         }
     }
-    let _ = play.wait();
+    let _ = play.child.wait();
     capture.terminate();
     capture.wait(Duration::from_secs(5));
     let start = heard[0]
@@ -268,7 +265,8 @@ fn v4l2_capture_through_a_v4l2loopback_camera() {
     }
     let transport = Transport::new("test-live-v4l2").unwrap();
     let frames = transport.subscriber::<CameraFrame>().unwrap();
-    let mut writer = Command::new("ffmpeg")
+    let mut writer = Command::new("ffmpeg");
+    writer
         .args(["-loglevel", "error", "-re", "-f", "lavfi", "-i"])
         .args([
             "testsrc=size=640x480:rate=30",
@@ -279,9 +277,8 @@ fn v4l2_capture_through_a_v4l2loopback_camera() {
             "-f",
             "v4l2",
         ])
-        .arg(&device)
-        .spawn()
-        .expect("start ffmpeg");
+        .arg(&device);
+    let mut writer = Proc::spawn("ffmpeg", writer);
     std::thread::sleep(Duration::from_millis(1000));
     let mut capture = start_capture(&["--camera-device", device.to_str().unwrap()], None);
     let deadline = Instant::now() + Duration::from_secs(15);
@@ -302,7 +299,6 @@ fn v4l2_capture_through_a_v4l2loopback_camera() {
     }
     capture.terminate();
     capture.wait(Duration::from_secs(5));
-    let _ = writer.kill();
-    let _ = writer.wait();
+    writer.stop(Duration::from_secs(1));
     assert!(got >= 10, "{got} frames from {}", device.display());
 }

@@ -25,14 +25,13 @@ fn observe(args: &[&str]) -> std::process::Output {
 /// then sleeps in its wait set (state S in /proc, 10 polls in a row): a model that loads slowly
 /// on a loaded machine must not miss the first samples.
 fn start_ready(name: &str, args: &[&str], ready_log: Option<&'static str>) -> Proc {
-    let mut child = Command::new(bin(name))
-        .args(args)
+    let mut cmd = Command::new(bin(name));
+    cmd.args(args)
         .env("RUST_LOG", "info")
         .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
-    let stderr = child.stderr.take().unwrap();
+        .stderr(Stdio::piped());
+    let mut p = Proc::spawn(name, cmd);
+    let stderr = p.child.stderr.take().unwrap();
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         for line in BufReader::new(stderr).lines().map_while(Result::ok) {
@@ -42,11 +41,7 @@ fn start_ready(name: &str, args: &[&str], ready_log: Option<&'static str>) -> Pr
             }
         }
     });
-    let pid = child.id();
-    let p = Proc {
-        name: name.into(),
-        child,
-    };
+    let pid = p.pid();
     if ready_log.is_some() {
         rx.recv_timeout(Duration::from_secs(120))
             .unwrap_or_else(|_| panic!("{name} did not log {ready_log:?}"));

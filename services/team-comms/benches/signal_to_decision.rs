@@ -9,7 +9,7 @@
 
 use std::io::{BufRead, BufReader};
 use std::net::UdpSocket;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
@@ -18,27 +18,6 @@ use refsense_spl::{ControlPacket, State};
 use refsense_transport::Transport;
 
 const ROBOTS: u8 = 3;
-
-struct Kill(Vec<Child>);
-
-impl Drop for Kill {
-    fn drop(&mut self) {
-        // SIGTERM lets robot 1 remove its iceoryx2 resources; SIGKILL whatever is left.
-        for c in &self.0 {
-            let _ = Command::new("kill")
-                .args(["-TERM", &c.id().to_string()])
-                .status();
-        }
-        let end = Instant::now() + Duration::from_secs(3);
-        for c in &mut self.0 {
-            while Instant::now() < end && matches!(c.try_wait(), Ok(None)) {
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
 
 fn free_port() -> u16 {
     UdpSocket::bind("127.0.0.1:0")
@@ -66,7 +45,8 @@ fn main() {
         .collect::<Vec<_>>()
         .join(", ");
     let (tx, rx) = mpsc::channel::<(u8, String, u64)>();
-    let mut children = Kill(Vec::new());
+    // Each stopped when dropped: SIGTERM lets robot 1 remove its iceoryx2 resources.
+    let mut children = Vec::new();
     for i in 0..usize::from(ROBOTS) {
         let player = i as u8 + 1;
         let config = format!(
@@ -83,14 +63,13 @@ fn main() {
         );
         let path = dir.path().join(format!("r{player}.toml"));
         std::fs::write(&path, config).unwrap();
-        let mut child = Command::new(env!("CARGO_BIN_EXE_team-comms"))
-            .args(["run", "--config"])
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_team-comms"));
+        cmd.args(["run", "--config"])
             .arg(&path)
             .env("RUST_LOG", "warn")
-            .stdout(Stdio::piped())
-            .spawn()
-            .expect("team-comms starts");
-        let out = child.stdout.take().unwrap();
+            .stdout(Stdio::piped());
+        let mut child = refsense_tests::Proc::spawn(&format!("team-comms {player}"), cmd);
+        let out = child.child.stdout.take().unwrap();
         let tx = tx.clone();
         std::thread::spawn(move || {
             for line in BufReader::new(out).lines().map_while(Result::ok) {
@@ -103,7 +82,7 @@ fn main() {
                 }
             }
         });
-        children.0.push(child);
+        children.push(child);
     }
     let transport = Transport::new("team-comms-bench").expect("iceoryx2 node");
     let mut whistles = transport

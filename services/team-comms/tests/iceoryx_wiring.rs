@@ -4,7 +4,7 @@
 //! private iceoryx2 prefix; the child is stopped on every exit path.
 
 use std::net::UdpSocket;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use refsense_msgs::{
@@ -12,26 +12,6 @@ use refsense_msgs::{
 };
 use refsense_spl::{ControlPacket, State};
 use refsense_transport::Transport;
-
-struct Stop(Child);
-
-impl Drop for Stop {
-    fn drop(&mut self) {
-        // SIGTERM first so the child removes its iceoryx2 resources; then make sure.
-        let _ = Command::new("kill")
-            .args(["-TERM", &self.0.id().to_string()])
-            .status();
-        let end = Instant::now() + Duration::from_secs(3);
-        while Instant::now() < end {
-            if let Ok(Some(_)) = self.0.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 #[test]
 fn a_whistle_event_over_iceoryx2_comes_back_as_a_published_decision() {
@@ -65,14 +45,13 @@ fn a_whistle_event_over_iceoryx2_comes_back_as_a_published_decision() {
         ),
     )
     .unwrap();
-    let child = Command::new(env!("CARGO_BIN_EXE_team-comms"))
-        .args(["run", "--config"])
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_team-comms"));
+    cmd.args(["run", "--config"])
         .arg(&config)
         .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("team-comms starts");
-    let _stop = Stop(child);
+        .stdout(Stdio::null());
+    // Stopped (SIGTERM, so it removes its iceoryx2 resources) on every exit path.
+    let _team_comms = refsense_tests::Proc::spawn("team-comms", cmd);
 
     let transport = Transport::new("team-comms-test").unwrap();
     let mut whistles = transport.publisher::<WhistleEvent>().unwrap();

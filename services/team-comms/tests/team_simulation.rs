@@ -5,7 +5,7 @@
 
 use std::io::{BufRead, BufReader};
 use std::net::UdpSocket;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -18,26 +18,19 @@ const ROBOTS: u8 = 5;
 const BUDGET: u16 = 40;
 
 struct Robot {
-    child: Child,
+    /// Stopped when the robot is dropped (also on a failing assertion).
+    proc: refsense_tests::Proc,
     inject: String,
     events: Arc<Mutex<Vec<Value>>>,
     /// Reads the child's stdout into `events` until the child closes it.
     reader: Option<std::thread::JoinHandle<()>>,
 }
 
-/// Kills every child on drop, so a failing assertion leaves no process behind.
+/// The robots (each child stopped when dropped, so a failing assertion leaves no process
+/// behind) and their config files.
 struct Team {
     robots: Vec<Robot>,
     _dir: tempfile::TempDir,
-}
-
-impl Drop for Team {
-    fn drop(&mut self) {
-        for r in &mut self.robots {
-            let _ = r.child.kill();
-            let _ = r.child.wait();
-        }
-    }
 }
 
 fn free_port() -> u16 {
@@ -84,16 +77,15 @@ fn start_team(control_ports: &[u16], status_port: u16, monitor_port: u16) -> Tea
         );
         let path = dir.path().join(format!("robot{player}.toml"));
         std::fs::write(&path, config).unwrap();
-        let mut child = Command::new(env!("CARGO_BIN_EXE_team-comms"))
-            .args(["run", "--config"])
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_team-comms"));
+        cmd.args(["run", "--config"])
             .arg(&path)
             .env("RUST_LOG", "warn")
             .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("team-comms starts");
+            .stderr(Stdio::inherit());
+        let mut proc = refsense_tests::Proc::spawn(&format!("team-comms {player}"), cmd);
         let events = Arc::new(Mutex::new(Vec::new()));
-        let out = child.stdout.take().unwrap();
+        let out = proc.child.stdout.take().unwrap();
         let sink = events.clone();
         let reader = std::thread::spawn(move || {
             for line in BufReader::new(out).lines().map_while(Result::ok) {
@@ -103,7 +95,7 @@ fn start_team(control_ports: &[u16], status_port: u16, monitor_port: u16) -> Tea
             }
         });
         robots.push(Robot {
-            child,
+            proc,
             inject,
             events,
             reader: Some(reader),
@@ -356,7 +348,7 @@ fn five_robots_agree_on_referee_signals_despite_loss_within_the_budget() {
     for (i, x) in team.robots.iter_mut().enumerate() {
         let end = Instant::now() + Duration::from_secs(5);
         loop {
-            if let Some(status) = x.child.try_wait().unwrap() {
+            if let Some(status) = x.proc.child.try_wait().unwrap() {
                 assert!(status.success(), "robot {} exited with {status}", i + 1);
                 // Its last lines (the final stats) are read once the reader sees the pipe close.
                 if let Some(reader) = x.reader.take() {

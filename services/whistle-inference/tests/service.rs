@@ -5,20 +5,12 @@
 mod common;
 
 use std::io::BufRead as _;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use refsense_dsp::{DEFAULT_HOP, FeatureStream, MODEL_SAMPLE_RATE_HZ, WINDOW};
 use refsense_msgs::{Header, Spectrum, Stage, WhistleEvent, monotonic_ns};
 use refsense_transport::{PREFIX_ENV, Transport};
-
-struct Kill(Child);
-impl Drop for Kill {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 #[test]
 fn service_publishes_debounced_events_with_the_latency_header() {
@@ -32,17 +24,15 @@ fn service_publishes_debounced_events_with_the_latency_header() {
     );
     // SAFETY: the only test in this binary; set before any thread that reads the environment.
     unsafe { std::env::set_var(PREFIX_ENV, &prefix) };
-    let mut child = Command::new(env!("CARGO_BIN_EXE_whistle-inference"))
-        .arg("--model")
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_whistle-inference"));
+    cmd.arg("--model")
         .arg(&model)
         .arg("run")
         .env(PREFIX_ENV, &prefix)
         .env("RUST_LOG", "info")
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = child.stderr.take().unwrap();
-    let mut child = Kill(child);
+        .stderr(Stdio::piped());
+    let mut child = refsense_tests::Proc::spawn("whistle-inference", cmd);
+    let stderr = child.child.stderr.take().unwrap();
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         for line in std::io::BufReader::new(stderr)
@@ -140,8 +130,9 @@ fn service_publishes_debounced_events_with_the_latency_header() {
             [Some(Stage::AudioFeature), Some(Stage::WhistleInference)]
         );
     }
-    // SAFETY: kill(2) on our own child's pid; no memory-safety preconditions.
-    unsafe { libc::kill(child.0.id() as libc::pid_t, libc::SIGTERM) };
-    let status = child.0.wait().unwrap();
-    assert!(status.success(), "clean exit on SIGTERM: {status:?}");
+    let status = child.stop(Duration::from_secs(10));
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "clean exit on SIGTERM: {status:?}"
+    );
 }
