@@ -4,6 +4,9 @@
 //! flows again (samples from the new publisher), no other process stops, the
 //! iceoryx2 files of the dead process are cleaned, and no survivor, nor the supervisor, nor
 //! this test's subscribing process, gains file descriptors, shared-memory mappings or memory.
+//! Memory of the services: a survivor's RSS over all the peer restarts it lived through, and
+//! each restarted service's RSS against the original process's, within
+//! [`SERVICE_RSS_TOLERANCE_KIB`].
 //!
 //! `REFSENSE_FAULT_ROUNDS=N` sets the rounds (CI: 3; the figures in docs/robustness.md: 20).
 //! The measured times from SIGKILL to the first new sample are printed at the end; the 1 s
@@ -38,13 +41,27 @@ fn restarts(status: &[Value], name: &str) -> u64 {
     service(status, name)["restarts"].as_u64().unwrap()
 }
 
-/// Waits until `pid` holds no more fds and shm mappings than `before` (a transient file, such
-/// as the next image being decoded, is allowed to come and go).
-fn settles_to(pid: u32, before: ProcSample) -> Result<ProcSample, ProcSample> {
+/// RSS a service may gain over the peer restarts it survives, or a restarted service may hold
+/// above the original process. Measured (20 rounds): +1,440 KiB at most for a survivor across
+/// one peer restart (pose-inference's working set moves with the frame in flight); a leak per
+/// reconnection or an inherited buffer per restart adds up past this within a few rounds.
+const SERVICE_RSS_TOLERANCE_KIB: u64 = 4 * 1024;
+
+/// Waits until `pid` holds no more fds and shm mappings than `before`, and no more than
+/// `rss_tolerance_kib` above its RSS (a transient file, such as the next image being decoded,
+/// or a frame's buffer, is allowed to come and go).
+fn settles_to(
+    pid: u32,
+    before: ProcSample,
+    rss_tolerance_kib: u64,
+) -> Result<ProcSample, ProcSample> {
     let mut last = ProcSample::default();
     wait_for(Duration::from_secs(3), || {
         last = proc_sample(pid)?;
-        (last.fds <= before.fds && last.shm_maps <= before.shm_maps).then_some(last)
+        (last.fds <= before.fds
+            && last.shm_maps <= before.shm_maps
+            && last.rss_kib <= before.rss_kib + rss_tolerance_kib)
+            .then_some(last)
     })
     .ok_or(last)
 }
@@ -59,6 +76,8 @@ struct Run {
     /// Per service: time from SIGKILL to the first sample of its new process.
     resume: BTreeMap<String, Vec<Duration>>,
     rss_growth_kib: Vec<(String, i64)>,
+    /// Per survivor pid: (service, RSS when first seen surviving a kill, latest RSS).
+    survivor_rss: BTreeMap<u32, (String, u64, u64)>,
 }
 
 impl Run {
@@ -128,7 +147,7 @@ impl Run {
                 "{name} stopped when {victims:?} were killed"
             );
             assert_eq!(restarts(&after, name), restarts(&before, name), "{name}");
-            if let Err(now) = settles_to(*pid, *sample) {
+            if let Err(now) = settles_to(*pid, *sample, SERVICE_RSS_TOLERANCE_KIB) {
                 panic!(
                     "{name} (survivor of {victims:?}) holds more than before: {sample:?} -> {now:?}"
                 );
@@ -136,6 +155,17 @@ impl Run {
             let now = proc_sample(*pid).unwrap();
             self.rss_growth_kib
                 .push((name.clone(), now.rss_kib as i64 - sample.rss_kib as i64));
+            let e = self
+                .survivor_rss
+                .entry(*pid)
+                .or_insert((name.clone(), sample.rss_kib, 0));
+            e.2 = now.rss_kib;
+            assert!(
+                e.2 <= e.1 + SERVICE_RSS_TOLERANCE_KIB,
+                "{name} (pid {pid}) RSS grew from {} to {} KiB over the peer restarts it survived",
+                e.1,
+                e.2
+            );
         }
         // The dead processes' node records, port tags and segments are gone again.
         let mut files = iox_files(&self.prefix);
@@ -210,6 +240,7 @@ fn every_service_killed_again_and_again_is_restarted_cleanly_and_its_data_flows_
         max_connections: 0,
         resume: BTreeMap::new(),
         rss_growth_kib: Vec::new(),
+        survivor_rss: BTreeMap::new(),
     };
     let started = Instant::now();
     for _ in 0..rounds {
@@ -226,7 +257,7 @@ fn every_service_killed_again_and_again_is_restarted_cleanly_and_its_data_flows_
     let mut report = String::new();
     for (name, pid) in pids(&final_status) {
         let before = per_service_before[&name];
-        let after = settles_to(pid, before).unwrap_or_else(|now| {
+        let after = settles_to(pid, before, SERVICE_RSS_TOLERANCE_KIB).unwrap_or_else(|now| {
             panic!("{name} after restarts holds more than the original: {before:?} -> {now:?}")
         });
         report += &format!(
@@ -241,7 +272,8 @@ fn every_service_killed_again_and_again_is_restarted_cleanly_and_its_data_flows_
         );
     }
     for ((what, before), pid) in long_lived_before.iter().zip([sup_pid, me]) {
-        let after = settles_to(pid, *before)
+        // RSS is asserted below, with its own bound.
+        let after = settles_to(pid, *before, u64::MAX / 2)
             .unwrap_or_else(|now| panic!("{what} leaked: {before:?} -> {now:?}"));
         let growth = after.rss_kib as i64 - before.rss_kib as i64;
         report += &format!(
@@ -272,12 +304,19 @@ fn every_service_killed_again_and_again_is_restarted_cleanly_and_its_data_flows_
         .map(|(_, g)| *g)
         .max()
         .unwrap_or(0);
+    let max_survival_rss = run
+        .survivor_rss
+        .values()
+        .map(|(_, first, last)| *last as i64 - *first as i64)
+        .max()
+        .unwrap_or(0);
     let iox_files_now = iox_files(&prefix);
     eprintln!(
         "fault injection: {rounds} rounds x {} services + 2 pairs in {:.0} s\n\
          time from SIGKILL to the first sample of the new process:\n{table}\
          processes before/after:\n{report}\
-         largest survivor RSS change across one peer restart: {max_survivor_rss:+} KiB\n\
+         largest survivor RSS change across one peer restart: {max_survivor_rss:+} KiB, \
+         over all the restarts a survivor lived through: {max_survival_rss:+} KiB\n\
          iceoryx2 files (without connections): baseline {iox_baseline}, now {iox_files_now:?}; \
          connection segments: baseline {connections_baseline}, at most {}\n\
          samples lost on the test's subscribers during the faults: {:?} (before: {lost_before:?})",
