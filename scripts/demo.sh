@@ -5,5 +5,5 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 source scripts/env.sh
-cargo build --locked --workspace --bins
+cargo build --locked --workspace --bins --features "$REFSENSE_FEATURES"
 exec target/debug/supervisor demo

@@ -1,9 +1,13 @@
 #!/usr/bin/env bash
 # Installs what a fresh Debian/Ubuntu machine lacks to build refsense: the ALSA headers the
-# `alsa` crate links against, and pkg-config. Idempotent; quiet when all is there.
+# `alsa` crate links against, pkg-config, and for capture's `v4l2` feature (which CI builds,
+# lints and tests) libclang with its builtin headers (bindgen in `v4l2-sys-mit`) and the
+# kernel's UAPI headers (linux/videodev2.h). Idempotent; quiet when all is there.
 set -euo pipefail
 need=()
 dpkg -s libasound2-dev >/dev/null 2>&1 || need+=(libasound2-dev)
+dpkg -s libclang-dev >/dev/null 2>&1 || need+=(libclang-dev)
+dpkg -s linux-libc-dev >/dev/null 2>&1 || need+=(linux-libc-dev)
 command -v pkg-config >/dev/null 2>&1 || need+=(pkg-config)
 if [ ${#need[@]} -gt 0 ]; then
   echo "setup: installing ${need[*]}" >&2

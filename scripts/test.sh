@@ -5,9 +5,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 source scripts/env.sh
-cargo build --locked --workspace --bins
+cargo build --locked --workspace --bins --features "$REFSENSE_FEATURES"
 if cargo nextest --version >/dev/null 2>&1; then
-  cargo nextest run --locked --workspace --no-fail-fast
+  cargo nextest run --locked --workspace --features "$REFSENSE_FEATURES" --no-fail-fast
 else
-  cargo test --locked --workspace --no-fail-fast
+  cargo test --locked --workspace --features "$REFSENSE_FEATURES" --no-fail-fast
 fi
