@@ -54,7 +54,8 @@ fn movenet_matches_onnx_runtime_on_the_reference_inputs() {
             .collect();
         let d = max_abs(&got, &want);
         eprintln!("{}: tract vs ORT max abs diff {d:.2e}", png.display());
-        assert!(d <= 0.01, "{}: max abs diff {d}", png.display());
+        // Measured 3e-6 here (README); the bound leaves room for other CPUs' kernels.
+        assert!(d <= 1e-4, "{}: max abs diff {d}", png.display());
     }
 }
 
