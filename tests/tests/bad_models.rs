@@ -20,8 +20,21 @@ fn truncated(dir: &Path, model: &Path) -> PathBuf {
 }
 
 fn refuses(binary: &str, args: &[&str], bad: &Path, expected: &str) {
+    refuses_with_env(binary, args, &[], bad, expected);
+}
+
+/// `binary args` with `env` set exits non-zero at start without a panic, its error naming
+/// `bad`'s file name and `expected`; returns its stderr.
+fn refuses_with_env(
+    binary: &str,
+    args: &[&str],
+    env: &[(&str, &Path)],
+    bad: &Path,
+    expected: &str,
+) -> String {
     let mut cmd = Command::new(bin(binary));
     cmd.args(args)
+        .envs(env.iter().copied())
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped());
     let mut p = Proc::spawn(binary, cmd);
@@ -43,6 +56,7 @@ fn refuses(binary: &str, args: &[&str], bad: &Path, expected: &str) {
         stderr.contains(name) && stderr.contains(expected),
         "{binary}: the error does not name {name} and {expected:?}: {stderr}"
     );
+    stderr
 }
 
 #[test]
@@ -127,29 +141,14 @@ fn without_a_model_argument_and_no_models_directory_the_services_exit_naming_whe
             "movenet/movenet-singlepose-lightning-v4.onnx",
         ),
     ] {
-        let mut cmd = Command::new(bin(binary));
-        cmd.env("REFSENSE_MODELS", empty.path())
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::piped());
-        let mut p = Proc::spawn(binary, cmd);
-        let status = p.wait(Duration::from_secs(60));
-        let mut stderr = String::new();
-        use std::io::Read as _;
-        p.child
-            .stderr
-            .take()
-            .unwrap()
-            .read_to_string(&mut stderr)
-            .unwrap();
-        assert!(
-            !status.success() && status.code() != Some(101),
-            "{binary}: {status} {stderr}"
-        );
         let searched = empty.path().join(file);
-        assert!(
-            stderr.contains(&searched.display().to_string()) && stderr.contains("REFSENSE_MODELS"),
-            "{binary}: the error does not name {} and REFSENSE_MODELS: {stderr}",
-            searched.display()
+        let stderr = refuses_with_env(
+            binary,
+            &[],
+            &[("REFSENSE_MODELS", empty.path())],
+            &searched,
+            &searched.display().to_string(),
         );
+        assert!(stderr.contains("REFSENSE_MODELS"), "{binary}: {stderr}");
     }
 }
