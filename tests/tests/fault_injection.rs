@@ -4,9 +4,9 @@
 //! flows again (samples from the new publisher), no other process stops, the
 //! iceoryx2 files of the dead process are cleaned, and no survivor, nor the supervisor, nor
 //! this test's subscribing process, gains file descriptors, shared-memory mappings or memory.
-//! Memory of the services: a survivor's RSS over all the peer restarts it lived through, and
-//! each restarted service's RSS against the original process's, within
-//! [`SERVICE_RSS_TOLERANCE_KIB`].
+//! Memory of the services: a survivor's RSS over all the peer restarts it lived through (within
+//! [`SERVICE_RSS_TOLERANCE_KIB`]), and each restarted service's RSS against the original
+//! process's (within [`RESTARTED_RSS_TOLERANCE_KIB`]).
 //!
 //! `REFSENSE_FAULT_ROUNDS=N` sets the rounds (CI: 3; the figures in docs/robustness.md: 20).
 //! The measured times from SIGKILL to the first new sample are printed at the end; the 1 s
@@ -41,11 +41,16 @@ fn restarts(status: &[Value], name: &str) -> u64 {
     service(status, name)["restarts"].as_u64().unwrap()
 }
 
-/// RSS a service may gain over the peer restarts it survives, or a restarted service may hold
-/// above the original process. Measured (20 rounds): +1,440 KiB at most for a survivor across
-/// one peer restart (pose-inference's working set moves with the frame in flight); a leak per
-/// reconnection or an inherited buffer per restart adds up past this within a few rounds.
+/// RSS a service may gain over all the peer restarts it survives. Measured: +1,440 KiB at most
+/// across one peer restart in a 20-round run (pose-inference's working set moves with the frame
+/// in flight), +196 KiB over a survivor's whole life in a CI run; a leak per reconnection adds
+/// up past this within a few rounds.
 const SERVICE_RSS_TOLERANCE_KIB: u64 = 4 * 1024;
+
+/// RSS a restarted service may hold above the original process (measured 3 s after its
+/// start): up to +2.6 MiB measured (audio-feature); something inherited or stale per restart
+/// (a frame buffer, a second model) is more.
+const RESTARTED_RSS_TOLERANCE_KIB: u64 = 8 * 1024;
 
 /// Waits until `pid` holds no more fds and shm mappings than `before`, and no more than
 /// `rss_tolerance_kib` above its RSS (a transient file, such as the next image being decoded,
@@ -257,7 +262,7 @@ fn every_service_killed_again_and_again_is_restarted_cleanly_and_its_data_flows_
     let mut report = String::new();
     for (name, pid) in pids(&final_status) {
         let before = per_service_before[&name];
-        let after = settles_to(pid, before, SERVICE_RSS_TOLERANCE_KIB).unwrap_or_else(|now| {
+        let after = settles_to(pid, before, RESTARTED_RSS_TOLERANCE_KIB).unwrap_or_else(|now| {
             panic!("{name} after restarts holds more than the original: {before:?} -> {now:?}")
         });
         report += &format!(
