@@ -20,17 +20,24 @@ fn truncated(dir: &Path, model: &Path) -> PathBuf {
 }
 
 fn refuses(binary: &str, args: &[&str], bad: &Path, expected: &str) {
+    refuses_with_env(binary, args, &[], bad, expected);
+}
+
+/// `binary args` with `env` set exits non-zero at start without a panic, its error naming
+/// `bad`'s file name and `expected`; returns its stderr.
+fn refuses_with_env(
+    binary: &str,
+    args: &[&str],
+    env: &[(&str, &Path)],
+    bad: &Path,
+    expected: &str,
+) -> String {
     let mut cmd = Command::new(bin(binary));
-    cmd.args(args);
-    let child = cmd
+    cmd.args(args)
+        .envs(env.iter().copied())
         .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut p = Proc {
-        name: binary.into(),
-        child,
-    };
+        .stderr(std::process::Stdio::piped());
+    let mut p = Proc::spawn(binary, cmd);
     // Fails at start: long before the first input would arrive.
     let status = p.wait(Duration::from_secs(60));
     let mut stderr = String::new();
@@ -49,6 +56,7 @@ fn refuses(binary: &str, args: &[&str], bad: &Path, expected: &str) {
         stderr.contains(name) && stderr.contains(expected),
         "{binary}: the error does not name {name} and {expected:?}: {stderr}"
     );
+    stderr
 }
 
 #[test]
@@ -120,4 +128,27 @@ fn truncated_or_wrongly_shaped_models_are_refused_at_start_naming_file_and_shape
         &whistle,
         "[1, 20]",
     );
+}
+
+#[test]
+fn without_a_model_argument_and_no_models_directory_the_services_exit_naming_where_they_looked() {
+    isolate("nomodels");
+    let empty = tempfile::tempdir().unwrap();
+    for (binary, file) in [
+        ("whistle-inference", "whistle/whistle-ckcnn-tiny.onnx"),
+        (
+            "pose-inference",
+            "movenet/movenet-singlepose-lightning-v4.onnx",
+        ),
+    ] {
+        let searched = empty.path().join(file);
+        let stderr = refuses_with_env(
+            binary,
+            &[],
+            &[("REFSENSE_MODELS", empty.path())],
+            &searched,
+            &searched.display().to_string(),
+        );
+        assert!(stderr.contains("REFSENSE_MODELS"), "{binary}: {stderr}");
+    }
 }
