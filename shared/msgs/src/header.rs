@@ -1,7 +1,8 @@
 //! The common user header: sequence number, capture time and one stamp per stage, so every
 //! consumer knows the latency of every stage since capture.
 
-use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 /// How many stages one header can record (capture -> feature -> inference -> team uses 4).
 pub const MAX_STAGES: usize = 8;

@@ -10,7 +10,7 @@ pub mod raw;
 pub use header::{Header, MAX_STAGES, Stage, StageStamp, monotonic_ns};
 pub use payloads::*;
 
-use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 /// A topic: one payload type bound to one iceoryx2 service and its limits.
 ///
@@ -93,6 +93,17 @@ topic!(
 // wants the newest one the moment it (re)connects.
 topic!(RobotPose, "refsense/robot/pose", history = 1, buffer = 16);
 
+/// Nanoseconds per millisecond, for the `_ns` times of [`monotonic_ns`] and the headers.
+pub const NS_PER_MS: u64 = 1_000_000;
+
+/// What every topic's service name starts with.
+pub const SERVICE_PREFIX: &str = "refsense/";
+
+/// A service name without [`SERVICE_PREFIX`] (`whistle/event`), for tables and traces.
+pub fn short_service_name(service: &str) -> &str {
+    service.strip_prefix(SERVICE_PREFIX).unwrap_or(service)
+}
+
 /// Names of every topic, for tools (profiler, recorder, supervisor) that list them.
 pub const ALL_SERVICES: [&str; 8] = [
     AudioChunk::SERVICE,
@@ -104,3 +115,18 @@ pub const ALL_SERVICES: [&str; 8] = [
     GameStateDecision::SERVICE,
     RobotPose::SERVICE,
 ];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_service_name_starts_with_the_prefix_and_is_unique() {
+        for (i, s) in ALL_SERVICES.iter().enumerate() {
+            assert!(s.starts_with(SERVICE_PREFIX), "{s}");
+            assert!(!ALL_SERVICES[..i].contains(s), "{s} listed twice");
+        }
+        assert_eq!(short_service_name(WhistleEvent::SERVICE), "whistle/event");
+        assert_eq!(short_service_name("other"), "other");
+    }
+}

@@ -1,7 +1,8 @@
 //! Payload types. Enumerations are stored as `u8` codes (an invalid discriminant read from
 //! shared memory would be undefined behaviour; an unknown code is just `None`).
 
-use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 // ---------------------------------------------------------------------------------------------
 // Audio

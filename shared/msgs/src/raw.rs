@@ -29,7 +29,7 @@ pub fn visit_all_topics(v: &mut impl TopicVisitor) {
 pub fn type_name<T: Topic>() -> &'static str {
     // SAFETY: `type_name` is unsafe only for implementors (who promise a stable layout); calling
     // it just returns the name the derive put there.
-    unsafe { <T as iceoryx2::prelude::ZeroCopySend>::type_name() }
+    unsafe { <T as iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend>::type_name() }
 }
 
 /// The bytes of a payload as they are in shared memory.
@@ -89,6 +89,7 @@ pub fn header_from_bytes(bytes: &[u8]) -> Option<Header> {
 mod tests {
     use super::*;
     use crate::{ALL_SERVICES, Stage};
+    use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
     #[test]
     fn visits_every_topic_in_the_listed_order() {
@@ -101,6 +102,36 @@ mod tests {
         let mut n = Names(Vec::new());
         visit_all_topics(&mut n);
         assert_eq!(n.0, ALL_SERVICES);
+    }
+
+    /// The names iceoryx2 matches services by: a process built against another iceoryx2 crate
+    /// layout (msgs names only the trait crates, transport the runtime) must still agree.
+    #[test]
+    fn every_topic_keeps_its_stable_type_name() {
+        struct Names(Vec<&'static str>);
+        impl TopicVisitor for Names {
+            fn visit<T: Topic>(&mut self) {
+                self.0.push(type_name::<T>());
+            }
+        }
+        let mut n = Names(Vec::new());
+        visit_all_topics(&mut n);
+        assert_eq!(
+            n.0,
+            [
+                "refsense::AudioChunk.v1",
+                "refsense::Spectrum.v2",
+                "refsense::CameraFrame.v1",
+                "refsense::WhistleEvent.v3",
+                "refsense::KeypointSet.v1",
+                "refsense::GestureEvent.v1",
+                "refsense::GameStateDecision.v1",
+                "refsense::RobotPose.v1",
+            ]
+        );
+        // SAFETY: `type_name` is unsafe only for implementors; this only reads it.
+        let header = unsafe { <Header as ZeroCopySend>::type_name() };
+        assert_eq!(header, "refsense::Header.v1");
     }
 
     #[test]
