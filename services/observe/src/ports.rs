@@ -27,7 +27,7 @@ pub fn resolve_topics(names: Option<&[String]>) -> anyhow::Result<Vec<&'static s
         let n = n.trim();
         let found = all_topics()
             .into_iter()
-            .find(|t| *t == n || t.strip_prefix("refsense/") == Some(n))
+            .find(|t| *t == n || refsense_msgs::short_service_name(t) == n)
             .with_context(|| {
                 format!(
                     "unknown topic {n:?}; known topics: {}",

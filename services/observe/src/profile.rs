@@ -7,7 +7,10 @@ use std::collections::HashMap;
 use std::fmt::Write as _;
 
 use refsense_msgs::latency::{LatencyStats, Row, table_header, table_row};
-use refsense_msgs::{Header, Stage};
+use refsense_msgs::{
+    AudioChunk, CameraFrame, GestureEvent, Header, Spectrum, Stage, Topic as _, WhistleEvent,
+    short_service_name,
+};
 use serde::Serialize;
 
 use crate::procs::{self, ServiceProc};
@@ -16,11 +19,11 @@ use crate::trace::Trace;
 /// Which messages count as "handled" by a service binary, for CPU time per message.
 pub fn handled_topics(binary: &str) -> &'static [&'static str] {
     match binary {
-        "capture" => &["refsense/audio/chunk", "refsense/camera/frame"],
-        "audio-feature" => &["refsense/audio/chunk"],
-        "whistle-inference" => &["refsense/audio/spectrum"],
-        "pose-inference" => &["refsense/camera/frame"],
-        "team-comms" => &["refsense/whistle/event", "refsense/gesture/event"],
+        "capture" => &[AudioChunk::SERVICE, CameraFrame::SERVICE],
+        "audio-feature" => &[AudioChunk::SERVICE],
+        "whistle-inference" => &[Spectrum::SERVICE],
+        "pose-inference" => &[CameraFrame::SERVICE],
+        "team-comms" => &[WhistleEvent::SERVICE, GestureEvent::SERVICE],
         // The profiler itself handles everything it receives.
         _ => &[],
     }
@@ -383,7 +386,7 @@ impl Report {
             let of: Vec<&str> = p
                 .per_message_of
                 .iter()
-                .map(|t| t.strip_prefix("refsense/").unwrap_or(t))
+                .map(|t| short_service_name(t))
                 .collect();
             let of = if of.len() > 3 {
                 "every topic".to_string()

@@ -36,7 +36,7 @@ pub struct Trace {
 }
 
 fn short(topic: &str) -> &str {
-    topic.strip_prefix("refsense/").unwrap_or(topic)
+    refsense_msgs::short_service_name(topic)
 }
 
 impl Trace {
