@@ -36,7 +36,7 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    refsense_transport::init_logging("audio-feature");
+    refsense_cli::init_logging("audio-feature");
     let args = Args::parse();
     let result = match args.command.unwrap_or(Command::Run) {
         Command::Run => run(args.hop),
@@ -103,7 +103,7 @@ fn extract(
         None => None,
     };
     let mut failed = false;
-    let bar = refsense_transport::progress_bar(files.len(), "files");
+    let bar = refsense_cli::progress_bar(files.len(), "files");
     for file in files {
         bar.set_message(file.display().to_string());
         match extract_one(file, hop, sink.as_mut()) {

@@ -125,7 +125,7 @@ fn join_camera(handle: std::thread::JoinHandle<anyhow::Result<()>>) -> anyhow::R
 }
 
 fn main() -> anyhow::Result<()> {
-    refsense_transport::init_logging("capture");
+    refsense_cli::init_logging("capture");
     let args = Args::parse();
     let camera = start_camera(&args)?;
     let mut source: Box<dyn AudioSource> = match (&args.wav, &args.alsa_device) {

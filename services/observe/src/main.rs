@@ -90,7 +90,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    refsense_transport::init_logging("observe");
+    refsense_cli::init_logging("observe");
     match run(Args::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

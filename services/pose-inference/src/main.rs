@@ -72,7 +72,7 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    refsense_transport::init_logging("pose-inference");
+    refsense_cli::init_logging("pose-inference");
     let args = Args::parse();
     let temporal = TemporalConfig {
         min_frames: args.min_frames,
@@ -241,7 +241,7 @@ fn detect(
     let mut rule = TemporalFilter::new(temporal);
     let period_ns = (1e9 / fps.max(1e-3)) as u64;
     let mut failed = 0usize;
-    let bar = refsense_transport::progress_bar(images.len(), "images");
+    let bar = refsense_cli::progress_bar(images.len(), "images");
     for (i, file) in images.iter().enumerate() {
         bar.set_position(i as u64);
         bar.set_message(file.display().to_string());

@@ -51,7 +51,7 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    refsense_transport::init_logging("supervisor");
+    refsense_cli::init_logging("supervisor");
     match run(Args::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

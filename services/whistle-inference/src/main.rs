@@ -181,7 +181,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    refsense_transport::init_logging("whistle-inference");
+    refsense_cli::init_logging("whistle-inference");
     let args = Args::parse();
     let result = match args.command.unwrap_or(Command::Run) {
         Command::Run => run(&args.decision),
@@ -312,7 +312,7 @@ fn detect(decision: &Decision, files: &[PathBuf], verbose: bool) -> anyhow::Resu
     }
     let mut det = decision.detector()?;
     let mut failed = false;
-    let bar = refsense_transport::progress_bar(files.len(), "files");
+    let bar = refsense_cli::progress_bar(files.len(), "files");
     for file in files {
         bar.set_message(file.display().to_string());
         match offline::detect_file(&mut det, file, verbose) {
@@ -352,7 +352,7 @@ fn run_eval(
     let split = split.is_file().then_some(split);
     let labels = eval::read_labels(labels, split)?;
     let mut det = decision.detector()?;
-    let bar = refsense_transport::progress_bar(0, "files");
+    let bar = refsense_cli::progress_bar(0, "files");
     let rep = eval::evaluate(&mut det, &labels, data, subset, &bar)?;
     bar.finish_and_clear();
     println!("{}", serde_json::to_string_pretty(&rep)?);
@@ -377,7 +377,7 @@ fn run_hall_eval(
         );
     }
     let mut det = decision.detector()?;
-    let bar = refsense_transport::progress_bar(0, "scenes");
+    let bar = refsense_cli::progress_bar(0, "scenes");
     let mut rep = hall::evaluate(&mut det, scenes, gate, half, &bar)?;
     bar.finish_and_clear();
     eprintln!("{}", hall::markdown(&rep));

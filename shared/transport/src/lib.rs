@@ -1,6 +1,7 @@
 //! The one wrapper around iceoryx2: typed publishers and subscribers built from each
 //! [`Topic`]'s limits, an event service paired with every topic so consumers sleep in a WaitSet,
-//! in-place writes, sequence-gap loss counting, and SIGTERM/SIGINT handling.
+//! in-place writes, sequence-gap loss counting, and SIGTERM/SIGINT handling. Logging set-up
+//! lives in `refsense-cli`; iceoryx2's own log level is set here.
 //!
 //! Isolation: the environment variable `REFSENSE_IOX_PREFIX` (default `iox2_`) prefixes every
 //! shared-memory resource, so tests and several pipelines can run side by side.
@@ -71,9 +72,22 @@ fn open_or_create_retrying<S, E: core::fmt::Debug>(
     Err(last)
 }
 
+/// iceoryx2's own log level: errors only, unless `RUST_LOG` asks for more (its lines reach the
+/// process's `tracing` subscriber, which filters them like ours). Without this, iceoryx2 warns
+/// on every start that no config file exists (refsense configures it in code).
+fn quiet_iceoryx2_logs() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        if std::env::var_os("RUST_LOG").is_none() {
+            set_log_level(LogLevel::Error);
+        }
+    });
+}
+
 /// The iceoryx2 configuration every refsense process uses: the default, with the prefix taken
 /// from `REFSENSE_IOX_PREFIX`.
 pub fn config() -> Result<Config, TransportError> {
+    quiet_iceoryx2_logs();
     let mut config = Config::global_config().clone();
     if let Ok(prefix) = std::env::var(PREFIX_ENV) {
         config.global.prefix =
@@ -475,37 +489,4 @@ impl Waiter {
             }
         }
     }
-}
-
-/// Sets up `tracing` for a service: stderr, level from `RUST_LOG` (default `info`), every line
-/// tagged with the service name. iceoryx2's own logs arrive through the same subscriber.
-pub fn init_logging(service: &'static str) {
-    use std::io::IsTerminal as _;
-    use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
-    // iceoryx2 warns on every start that no config file exists (we configure it in code).
-    if std::env::var_os("RUST_LOG").is_none() {
-        set_log_level(LogLevel::Error);
-    }
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::stderr().is_terminal())
-        .with_target(false)
-        .try_init();
-    tracing::debug!(service, "logging initialised");
-}
-
-/// A progress bar over `len` items (`unit`: "files", "images") on stderr for the offline
-/// commands; indicatif draws nothing when stderr is not a terminal, so piped and logged runs
-/// (and the tests) see no progress bytes.
-pub fn progress_bar(len: usize, unit: &str) -> indicatif::ProgressBar {
-    let bar = indicatif::ProgressBar::new(len as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(&format!(
-            "{{bar:30}} {{pos}}/{{len}} {unit}, {{eta}} left  {{wide_msg}}"
-        ))
-        .expect("the progress template is valid"),
-    );
-    bar
 }
