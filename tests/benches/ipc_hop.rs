@@ -125,7 +125,7 @@ fn measure_iox<T: Topic>(payload: Payload) -> Vec<u64> {
                     let now = monotonic_ns();
                     seen += 1;
                     if seen > 20 {
-                        lat.push(now - s.user_header().stages()[0].published_ns);
+                        lat.push(now - s.header().stages()[0].published_ns);
                     }
                 }
                 Ok(if lat.len() >= SAMPLES {

@@ -420,8 +420,8 @@ impl Taps {
         ) {
             while let Some(s) = sub.receive() {
                 let now = Instant::now();
-                let origin = format!("{:?}", s.origin());
-                let header: Header = *s.user_header();
+                let origin = format!("{:?}", s.publisher());
+                let header: Header = *s.header();
                 drop(s);
                 log.received += 1;
                 log.last_at = Some(now);

@@ -55,7 +55,7 @@ fn run_pipeline(rate: u32) {
     wait_for(Duration::from_secs(20), || {
         while let Some(s) = spectra.receive() {
             let p = s.payload();
-            let h = s.user_header();
+            let h = s.header();
             assert_eq!(
                 h.stages().len(),
                 2,
@@ -67,7 +67,7 @@ fn run_pipeline(rate: u32) {
             got.push((h.seq, p.frame_index, p.features[..4].to_vec()));
         }
         while let Some(c) = chunks.receive() {
-            chunk_seqs.push(c.user_header().seq);
+            chunk_seqs.push(c.header().seq);
         }
         (got.len() >= expected.len()).then_some(())
     })
@@ -80,7 +80,7 @@ fn run_pipeline(rate: u32) {
     );
 
     while let Some(c) = chunks.receive() {
-        chunk_seqs.push(c.user_header().seq);
+        chunk_seqs.push(c.header().seq);
     }
     let frames = (2.0 * rate as f32) as usize;
     assert_eq!(

@@ -81,11 +81,11 @@ fn held_arm_through_capture_and_pose_inference_gives_one_kick_in_event() {
     let mut got = Vec::new();
     let mut drain = |sets: &mut Vec<KeypointSet>, got: &mut Vec<_>| {
         while let Some(s) = keypoints.receive() {
-            capture_ns.push(s.user_header().capture_ns);
+            capture_ns.push(s.header().capture_ns);
             sets.push(*s.payload());
         }
         while let Some(e) = events.receive() {
-            let h = e.user_header();
+            let h = e.header();
             let stages: Vec<_> = h.stages().iter().map(|s| s.stage()).collect();
             got.push((*e.payload(), stages, h.capture_ns));
         }

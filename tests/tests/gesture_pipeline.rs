@@ -84,7 +84,7 @@ fn run(format: &str) {
     let mut gestures = Vec::new();
     wait_for(Duration::from_secs(30), || {
         while let Some(s) = keypoints.receive() {
-            let h = s.user_header();
+            let h = s.header();
             assert_eq!(
                 h.stages().len(),
                 2,

@@ -63,7 +63,7 @@ fn check_chunks(
         };
         seen += 1;
         let p = s.payload();
-        let h = s.user_header();
+        let h = s.header();
         assert_eq!(p.sample_rate_hz, RATE);
         assert_eq!(p.channels as usize, CHANNELS);
         assert_eq!(h.stages()[0].stage(), Some(Stage::AudioCapture));

@@ -72,7 +72,7 @@ args = ["--wav", "{wav}", "--pace", "realtime", "--loop"]
     let resumed = wait_for(Duration::from_secs(5), || {
         let mut got = false;
         while let Some(s) = spectra.receive() {
-            got |= s.user_header().seq == 0 || s.payload().frame_index < 50;
+            got |= s.header().seq == 0 || s.payload().frame_index < 50;
         }
         got.then(|| killed_at.elapsed())
     })

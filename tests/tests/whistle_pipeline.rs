@@ -34,7 +34,7 @@ fn the_demo_scene_gives_one_whistle_event_per_whistle_through_three_processes() 
             stream_start_ns.get_or_insert(s.payload().start_ns);
         }
         while let Some(e) = events.receive() {
-            let stages: Vec<_> = e.user_header().stages().iter().map(|s| s.stage()).collect();
+            let stages: Vec<_> = e.header().stages().iter().map(|s| s.stage()).collect();
             assert_eq!(
                 stages,
                 [

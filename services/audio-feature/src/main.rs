@@ -60,7 +60,7 @@ fn run(hop: usize) -> anyhow::Result<std::process::ExitCode> {
     Waiter::new()?.run(&[&chunks], None, || -> anyhow::Result<_> {
         while let Some(sample) = chunks.receive() {
             let received_ns = monotonic_ns();
-            let in_header = *sample.user_header();
+            let in_header = *sample.header();
             let mut failure = None;
             features.process(
                 in_header.stream_id,

@@ -3,7 +3,6 @@
 //! shared-memory `CameraFrame` (no intermediate frame copy). The camera loop runs in its own
 //! thread with its own iceoryx2 node, so one capture process serves audio and camera.
 
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use refsense_msgs::{CameraFrame, FRAME_MAX_BYTES, Header, PixelFormat, Stage, monotonic_ns};
@@ -147,29 +146,18 @@ pub fn write_frame(raw: &RawFrame<'_>, format: OutputFormat, out: &mut CameraFra
 }
 
 /// The camera loop: frames from `source` -> `refsense/camera/frame` until the source ends,
-/// SIGTERM/SIGINT, or `stop` is set. Runs on its own thread with its own node.
-///
-/// iceoryx2 hands a termination request to the first thread that asks for it (it swaps the
-/// flag), so the audio loop and this one share `stop`: whichever sees the signal sets it and
-/// the other ends too (before, a capture with audio and camera ignored SIGTERM until the
-/// supervisor's SIGKILL).
+/// or SIGTERM/SIGINT (seen by the audio loop too: the shutdown request is per process). Runs on
+/// its own thread with its own node.
 pub fn run_camera(
     open: impl FnOnce() -> anyhow::Result<Box<dyn FrameSource>>,
     format: OutputFormat,
-    stop: &AtomicBool,
 ) -> anyhow::Result<()> {
     let mut source = open()?;
     let transport = Transport::new("capture-camera")?;
     let mut publisher = transport.publisher::<CameraFrame>()?;
     tracing::info!(?format, "publishing camera frames");
-    let terminated = |flow: core::ops::ControlFlow<()>| {
-        if flow.is_break() {
-            stop.store(true, Ordering::Relaxed);
-        }
-        stop.load(Ordering::Relaxed)
-    };
     loop {
-        if terminated(transport.sleep(Duration::ZERO)) {
+        if refsense_transport::shutdown_requested() {
             break;
         }
         let mut sink = |raw: &RawFrame<'_>| -> anyhow::Result<()> {
@@ -186,7 +174,7 @@ pub fn run_camera(
         match source.next(&mut sink)? {
             CameraNext::Frame | CameraNext::Retry => {}
             CameraNext::Wait(d) => {
-                if terminated(transport.sleep(d)) {
+                if transport.sleep(d).is_break() {
                     break;
                 }
             }

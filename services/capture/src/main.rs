@@ -9,8 +9,6 @@ mod camera_images;
 mod camera_v4l2;
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
 
 use anyhow::Context as _;
 use clap::Parser;
@@ -66,10 +64,6 @@ struct Args {
     camera_format: camera::OutputFormat,
 }
 
-/// Set by whichever loop (audio or camera) sees SIGTERM/SIGINT first: iceoryx2 hands the
-/// termination request to only one of them.
-static STOP: AtomicBool = AtomicBool::new(false);
-
 /// Starts the camera thread, if a camera source was given.
 fn start_camera(
     args: &Args,
@@ -87,7 +81,7 @@ fn start_camera(
     };
     let handle = std::thread::Builder::new()
         .name("camera".into())
-        .spawn(move || camera::run_camera(open, format, &STOP))
+        .spawn(move || camera::run_camera(open, format))
         .context("starting the camera thread")?;
     Ok(Some(handle))
 }
@@ -155,10 +149,7 @@ fn main() -> anyhow::Result<()> {
     let mut publisher = transport.publisher::<AudioChunk>()?;
     tracing::info!(service = "capture", "publishing audio chunks");
     loop {
-        if transport.sleep(Duration::ZERO).is_break() {
-            STOP.store(true, Ordering::Relaxed);
-        }
-        if STOP.load(Ordering::Relaxed) {
+        if refsense_transport::shutdown_requested() {
             break;
         }
         // A failed camera ends the process (the supervisor restarts it); one that just ran

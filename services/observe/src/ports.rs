@@ -102,7 +102,7 @@ impl<T: Topic> AnySubscriber for Sub<T> {
     fn drain(&self, f: &mut dyn FnMut(&Header, &[u8], u64)) {
         while let Some(s) = self.sub.receive() {
             let now = monotonic_ns();
-            f(s.user_header(), raw::payload_bytes(s.payload()), now);
+            f(s.header(), raw::payload_bytes(s.payload()), now);
         }
     }
 

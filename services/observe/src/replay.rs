@@ -235,7 +235,7 @@ pub fn replay(opts: &ReplayOptions) -> anyhow::Result<ReplaySummary> {
                         if !wait_pipeline_idle(Duration::from_secs(1)) {
                             summary.pacing_timeouts += 1;
                         }
-                        if transport.sleep(Duration::ZERO).is_break() {
+                        if refsense_transport::shutdown_requested() {
                             stopped = true;
                             return Ok(false);
                         }
@@ -279,7 +279,7 @@ pub fn replay(opts: &ReplayOptions) -> anyhow::Result<ReplaySummary> {
             );
             summary.truncated = Some(t);
         }
-        if !opts.looped || transport.sleep(Duration::ZERO).is_break() {
+        if !opts.looped || refsense_transport::shutdown_requested() {
             break;
         }
     }

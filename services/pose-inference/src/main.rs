@@ -154,7 +154,7 @@ fn run(
             return Ok(core::ops::ControlFlow::Continue(()));
         };
         let received_ns = monotonic_ns();
-        let in_header = *sample.user_header();
+        let in_header = *sample.header();
         let view = match FrameView::from_camera(sample.payload()) {
             Ok(v) => v,
             Err(e) => {

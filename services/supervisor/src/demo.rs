@@ -224,7 +224,7 @@ pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
                 poses.publish(Header::captured(now, 0), Stage::Robot, now, |p| *p = demo_pose)?;
             }
             while let Some(s) = spectra.receive() {
-                let h = *s.user_header();
+                let h = *s.header();
                 spectrum_stats.add(&h, now);
                 frames += 1;
                 let p = s.payload();
@@ -249,7 +249,7 @@ pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
                 }
             }
             while let Some(w) = whistles_sub.receive() {
-                let h = *w.user_header();
+                let h = *w.header();
                 whistle_stats.add(&h, now);
                 let e = w.payload();
                 let t0 = first_ns.unwrap_or(e.start_ns);
@@ -292,7 +292,7 @@ pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
                 );
             }
             while let Some(k) = keypoints.receive() {
-                let h = *k.user_header();
+                let h = *k.header();
                 keypoint_stats.add(&h, now);
                 let k = k.payload();
                 let t0 = *first_ns.get_or_insert(h.capture_ns);
@@ -312,7 +312,7 @@ pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
                 );
             }
             while let Some(g) = gestures.receive() {
-                let h = *g.user_header();
+                let h = *g.header();
                 gesture_stats.add(&h, now);
                 let g = g.payload();
                 let t0 = first_ns.unwrap_or(g.first_frame_ns);
@@ -327,7 +327,7 @@ pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
                 );
             }
             while let Some(d) = decisions.receive() {
-                let h = *d.user_header();
+                let h = *d.header();
                 decision_stats.add(&h, now);
                 let d = d.payload();
                 let name = |c| GameState::from_code(c).map_or("?", GameState::name);

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use clap::{Parser, Subcommand};
 
 use supervisor::config::PipelineConfig;
-use supervisor::supervise::{Supervisor, read_status, stop_flag};
+use supervisor::supervise::{Supervisor, read_status};
 
 #[derive(Debug, Parser)]
 #[command(version, about = "Starts and watches the refsense processes")]
@@ -65,8 +65,8 @@ fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         Command::Run { config, robot } => {
             let config = PipelineConfig::load_layered(&config, robot.as_deref())?;
-            let stop = stop_flag()?;
-            Supervisor::new(config)?.run(&stop)
+            refsense_transport::handle_shutdown_signals()?;
+            Supervisor::new(config)?.run(refsense_transport::shutdown_requested)
         }
         Command::Status { config, robot } => {
             let config = PipelineConfig::load_layered(&config, robot.as_deref())?;

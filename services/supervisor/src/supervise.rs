@@ -5,8 +5,6 @@
 use std::os::unix::process::{CommandExt as _, ExitStatusExt as _};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::Context as _;
@@ -150,11 +148,12 @@ impl Supervisor {
         })
     }
 
-    /// Supervises until `stop` is set; then stops every child. Returns when all are gone.
-    pub fn run(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
+    /// Supervises until `stop_requested()` says so (`refsense_transport::shutdown_requested`
+    /// in the binary); then stops every child. Returns when all are gone.
+    pub fn run(&mut self, stop_requested: impl Fn() -> bool) -> anyhow::Result<()> {
         self.cleanup_stale();
         let mut last_write = Instant::now() - Duration::from_secs(10);
-        while !stop.load(Ordering::Relaxed) {
+        while !stop_requested() {
             let changed = self.step();
             if changed || last_write.elapsed() >= Duration::from_secs(1) {
                 self.write_state()?;
@@ -386,15 +385,6 @@ impl Supervisor {
         std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
         Ok(())
     }
-}
-
-/// Installs SIGTERM/SIGINT handlers that set the returned flag.
-pub fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
-    let flag = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(sig, Arc::clone(&flag)).context("installing signal handler")?;
-    }
-    Ok(flag)
 }
 
 /// Reads the state file of a running supervisor and returns the per-service status.

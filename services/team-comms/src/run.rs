@@ -10,15 +10,13 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use refsense_msgs::{
-    DecisionSource, GameState, GameStateDecision, Gesture, GestureEvent, Header, RobotPose,
-    WhistleEvent, monotonic_ns,
+    DecisionSource, GameState, GameStateDecision, Gesture, GestureEvent, Header, NS_PER_MS,
+    RobotPose, WhistleEvent, monotonic_ns,
 };
 use serde::Deserialize;
 
 use crate::config::Config;
 use crate::service::{Input, TeamComms};
-
-const MS: u64 = 1_000_000;
 
 /// Datagrams and events waiting for the main loop. A sender flooding a port faster than the
 /// loop handles packets fills this; further datagrams are dropped and counted (the queue used
@@ -69,9 +67,9 @@ enum Injected {
         #[serde(default)]
         age_ms: u64,
         confidence: f32,
-        #[serde(default = "four")]
+        #[serde(default = "four_channels")]
         channels_voted: u8,
-        #[serde(default = "four")]
+        #[serde(default = "four_channels")]
         channels_used: u8,
         /// Head-frame direction, degrees counter-clockwise; absent = no direction.
         #[serde(default)]
@@ -98,7 +96,7 @@ enum Injected {
     Stop,
 }
 
-fn four() -> u8 {
+fn four_channels() -> u8 {
     4
 }
 
@@ -117,7 +115,7 @@ fn injected_event(line: &[u8], now_ns: u64) -> Result<Event> {
             azimuth_deg,
             distance_m,
         } => {
-            let start_ns = now_ns.saturating_sub(age_ms.saturating_mul(MS));
+            let start_ns = now_ns.saturating_sub(age_ms.saturating_mul(NS_PER_MS));
             let e = WhistleEvent {
                 start_ns,
                 end_ns: now_ns,
@@ -140,7 +138,7 @@ fn injected_event(line: &[u8], now_ns: u64) -> Result<Event> {
                 .into_iter()
                 .find(|g| g.name() == kind)
                 .with_context(|| format!("unknown gesture {kind:?}"))?;
-            let first = now_ns.saturating_sub(age_ms * MS);
+            let first = now_ns.saturating_sub(age_ms * NS_PER_MS);
             let e = GestureEvent {
                 first_frame_ns: first,
                 last_frame_ns: now_ns,
@@ -255,13 +253,13 @@ mod iox {
                     Some(Duration::from_millis(100)),
                     || {
                         while let Some(s) = whistles.receive() {
-                            let e = Event::Whistle(*s.user_header(), *s.payload(), monotonic_ns());
+                            let e = Event::Whistle(*s.header(), *s.payload(), monotonic_ns());
                             if tx.send(e).is_err() {
                                 return Ok(ControlFlow::Break(()));
                             }
                         }
                         while let Some(s) = gestures.receive() {
-                            let e = Event::Gesture(*s.user_header(), *s.payload(), monotonic_ns());
+                            let e = Event::Gesture(*s.header(), *s.payload(), monotonic_ns());
                             if tx.send(e).is_err() {
                                 return Ok(ControlFlow::Break(()));
                             }
@@ -305,7 +303,8 @@ mod iox {
     }
 
     pub struct DecisionPort {
-        pub transport: Transport,
+        /// The node the publisher lives on.
+        pub _transport: Transport,
         pub publisher: Publisher<GameStateDecision>,
     }
 
@@ -315,7 +314,7 @@ mod iox {
             .publisher::<GameStateDecision>()
             .context("failed to create the decision publisher")?;
         Ok(DecisionPort {
-            transport,
+            _transport: transport,
             publisher,
         })
     }
@@ -443,10 +442,7 @@ pub fn run(config: Config) -> Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let mut iox_thread = None;
     let mut decisions = if config.test.no_iceoryx {
-        for signal in [libc_sigterm(), libc_sigint()] {
-            signal_hook::flag::register(signal, stop.clone())
-                .context("failed to install the signal handler")?;
-        }
+        refsense_transport::handle_shutdown_signals()?;
         None
     } else {
         iox_thread = Some(iox::spawn_subscriber(
@@ -470,12 +466,7 @@ pub fn run(config: Config) -> Result<()> {
     let mut logic = TeamComms::new(config);
     let mut gc_address: Option<SocketAddr> = None;
     loop {
-        if stop.load(Ordering::Relaxed) {
-            break;
-        }
-        if let Some(d) = &decisions
-            && d.transport.sleep(Duration::ZERO).is_break()
-        {
+        if stop.load(Ordering::Relaxed) || refsense_transport::shutdown_requested() {
             break;
         }
         let now = monotonic_ns();
@@ -564,14 +555,6 @@ pub fn run(config: Config) -> Result<()> {
     Ok(())
 }
 
-fn libc_sigterm() -> i32 {
-    signal_hook::consts::SIGTERM
-}
-
-fn libc_sigint() -> i32 {
-    signal_hook::consts::SIGINT
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -585,14 +568,14 @@ mod tests {
 
     #[test]
     fn injected_lines_become_events() {
-        let e = injected_event(br#"{"whistle":{"confidence":0.9}}"#, 1_000 * MS).unwrap();
+        let e = injected_event(br#"{"whistle":{"confidence":0.9}}"#, 1_000 * NS_PER_MS).unwrap();
         assert!(matches!(e, Event::Whistle(_, w, _) if w.channel_mask == 0b1111));
         let e = injected_event(
             br#"{"gesture":{"kind":"ready","probability":0.8,"age_ms":100}}"#,
-            1_000 * MS,
+            1_000 * NS_PER_MS,
         )
         .unwrap();
-        assert!(matches!(e, Event::Gesture(_, g, _) if g.first_frame_ns == 900 * MS));
+        assert!(matches!(e, Event::Gesture(_, g, _) if g.first_frame_ns == 900 * NS_PER_MS));
         assert!(injected_event(br#"{"gesture":{"kind":"wave","probability":0.8}}"#, 0).is_err());
         assert!(matches!(
             injected_event(br#""stop""#, 0).unwrap(),

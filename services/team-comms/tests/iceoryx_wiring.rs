@@ -90,7 +90,7 @@ fn a_whistle_event_over_iceoryx2_comes_back_as_a_published_decision() {
     let mut latest: Option<(Header, GameStateDecision)> = None;
     let receive = |latest: &mut Option<(Header, GameStateDecision)>| {
         while let Some(s) = decisions.receive() {
-            *latest = Some((*s.user_header(), *s.payload()));
+            *latest = Some((*s.header(), *s.payload()));
         }
     };
     // Wait for the robot to follow the GameController into SET.

@@ -272,7 +272,7 @@ fn run(decision: &Decision) -> anyhow::Result<ExitCode> {
         while let Some(sample) = spectra.receive() {
             got = true;
             let received_ns = monotonic_ns();
-            let header = *sample.user_header();
+            let header = *sample.header();
             let s = sample.payload();
             if s.channels == 0 {
                 continue;

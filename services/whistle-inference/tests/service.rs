@@ -98,7 +98,7 @@ fn service_publishes_debounced_events_with_the_latency_header() {
     let until = Instant::now() + Duration::from_secs(5);
     while all.len() < 2 * whistles.len() && Instant::now() < until {
         while let Some(s) = events.receive() {
-            all.push((*s.payload(), *s.user_header()));
+            all.push((*s.payload(), *s.header()));
         }
         std::thread::sleep(Duration::from_millis(20));
     }

@@ -1,24 +1,29 @@
 //! The one wrapper around iceoryx2: typed publishers and subscribers built from each
-//! [`Topic`]'s limits, an event service paired with every topic so consumers sleep in a WaitSet,
-//! in-place writes, sequence-gap loss counting, and SIGTERM/SIGINT handling. Logging set-up
-//! lives in `refsense-cli`; iceoryx2's own log level is set here.
+//! [`Topic`]'s limits, an event service paired with every topic so consumers sleep in a
+//! WaitSet, in-place writes, sequence-gap loss counting, and one shutdown request per process
+//! from SIGTERM/SIGINT.
+//!
+//! No iceoryx2 type appears in this crate's API: services see [`Received`] (header and payload
+//! in place), [`Waiter`] and [`shutdown_requested`].
 //!
 //! Isolation: the environment variable `REFSENSE_IOX_PREFIX` (default `iox2_`) prefixes every
 //! shared-memory resource, so tests and several pipelines can run side by side.
 
-use core::cell::Cell;
+mod ports;
+mod shutdown;
+mod wait;
+
 use core::ops::ControlFlow;
 use core::time::Duration;
+use std::sync::Once;
 
 use iceoryx2::node::NodeState;
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
-use iceoryx2::sample::Sample;
-use iceoryx2::waitset::WaitSetRunResult;
-use refsense_msgs::{Header, Stage, Topic, monotonic_ns};
+use refsense_msgs::{Header, Topic};
 
-pub use iceoryx2::config::Config;
+pub use ports::{Publisher, PublisherId, Received, Subscriber};
+pub use shutdown::{handle_shutdown_signals, shutdown_requested};
+pub use wait::{Waiter, Wakeable};
 
 /// Environment variable naming the iceoryx2 resource prefix.
 pub const PREFIX_ENV: &str = "REFSENSE_IOX_PREFIX";
@@ -48,6 +53,8 @@ pub enum TransportError {
     },
     #[error("waitset failed: {0}")]
     Wait(String),
+    #[error("failed to install the SIGTERM/SIGINT handler: {0}")]
+    Signals(String),
 }
 
 fn reason(e: impl core::fmt::Debug) -> String {
@@ -76,7 +83,7 @@ fn open_or_create_retrying<S, E: core::fmt::Debug>(
 /// process's `tracing` subscriber, which filters them like ours). Without this, iceoryx2 warns
 /// on every start that no config file exists (refsense configures it in code).
 fn quiet_iceoryx2_logs() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
+    static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         if std::env::var_os("RUST_LOG").is_none() {
             set_log_level(LogLevel::Error);
@@ -84,11 +91,15 @@ fn quiet_iceoryx2_logs() {
     });
 }
 
-/// The iceoryx2 configuration every refsense process uses: the default, with the prefix taken
-/// from `REFSENSE_IOX_PREFIX`.
+/// The iceoryx2 configuration of this process's pipeline (opaque): the default, with the
+/// prefix taken from `REFSENSE_IOX_PREFIX`.
+#[derive(Debug, Clone)]
+pub struct Config(iceoryx2::config::Config);
+
+/// The configuration every refsense process uses (see [`Config`]).
 pub fn config() -> Result<Config, TransportError> {
     quiet_iceoryx2_logs();
-    let mut config = Config::global_config().clone();
+    let mut config = iceoryx2::config::Config::global_config().clone();
     if let Ok(prefix) = std::env::var(PREFIX_ENV) {
         config.global.prefix =
             FileName::new(prefix.as_bytes()).map_err(|e| TransportError::Prefix {
@@ -96,14 +107,14 @@ pub fn config() -> Result<Config, TransportError> {
                 reason: reason(e),
             })?;
     }
-    Ok(config)
+    Ok(Config(config))
 }
 
 /// Removes what processes that died without cleaning up left in shared memory. Returns how many
 /// dead nodes were cleaned.
 pub fn cleanup_dead_nodes(config: &Config) -> usize {
     let mut cleaned = 0;
-    let listed = Node::<ipc::Service>::list(config, |state| {
+    let listed = Node::<ipc::Service>::list(&config.0, |state| {
         if let NodeState::Dead(view) = state {
             use iceoryx2::node::NodeView;
             let pid = view.details().as_ref().map(|d| d.executable().to_string());
@@ -127,10 +138,11 @@ pub struct Transport {
 }
 
 impl Transport {
-    /// Creates this process's node. iceoryx2 installs its SIGTERM/SIGINT handlers here; loops
-    /// end through [`Transport::sleep`] or [`Waiter::wait`] returning `Break`.
+    /// Creates this process's node and installs the SIGTERM/SIGINT handlers behind
+    /// [`shutdown_requested`].
     pub fn new(node_name: &str) -> Result<Transport, TransportError> {
-        let config = config()?;
+        handle_shutdown_signals()?;
+        let config = config()?.0;
         let name = NodeName::new(node_name).map_err(|e| TransportError::Node {
             node: node_name.into(),
             reason: reason(e),
@@ -147,19 +159,17 @@ impl Transport {
         Ok(Transport { node })
     }
 
-    pub fn node(&self) -> &Node<ipc::Service> {
-        &self.node
-    }
-
-    /// Sleeps for `duration`; `Break` once SIGTERM/SIGINT arrived.
+    /// Sleeps for `duration` (pacing a replay, a camera's frame interval); `Break` at once
+    /// when shutdown is requested, also during the sleep. To only ask, use
+    /// [`shutdown_requested`].
     pub fn sleep(&self, duration: Duration) -> ControlFlow<()> {
-        match self.node.wait(duration) {
-            Ok(()) => ControlFlow::Continue(()),
-            Err(iceoryx2::node::NodeWaitFailure::Interrupt) => {
-                // An unrelated signal (e.g. SIGCHLD); termination shows on the next call.
-                self.sleep(Duration::ZERO)
-            }
-            Err(_) => ControlFlow::Break(()),
+        // iceoryx2 reports the termination request it saw as an error; the request itself is
+        // in `shutdown_requested` either way.
+        let _ = self.node.wait(duration);
+        if shutdown_requested() {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
         }
     }
 
@@ -256,237 +266,9 @@ impl Transport {
         Ok(Subscriber {
             subscriber,
             listener,
-            last: Cell::new(None),
-            received: Cell::new(0),
-            lost: Cell::new(0),
+            last: Default::default(),
+            received: Default::default(),
+            lost: Default::default(),
         })
-    }
-}
-
-/// Publishes `T` samples, numbering them and stamping the publishing stage.
-#[derive(Debug)]
-pub struct Publisher<T: Topic> {
-    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, T, Header>,
-    notifier: Notifier<ipc::Service>,
-    seq: u64,
-}
-
-impl<T: Topic> Publisher<T> {
-    /// Loans a sample in shared memory, lets `fill` write the payload in place (no copy of big
-    /// payloads), stamps `stage` (received at `received_ns`, published now) into `header`, sends
-    /// it and wakes the subscribers. The payload `fill` sees holds stale bytes of an earlier
-    /// sample: it must set every field it means. Returns the sample's sequence number.
-    pub fn publish(
-        &mut self,
-        mut header: Header,
-        stage: Stage,
-        received_ns: u64,
-        fill: impl FnOnce(&mut T),
-    ) -> Result<u64, TransportError> {
-        self.send(fill, |seq| {
-            header.seq = seq;
-            header.push_stage(stage, received_ns, monotonic_ns());
-            header
-        })
-    }
-
-    /// Like [`Publisher::publish`], but sends `header` as given, with only `seq` set: for samples
-    /// whose stages are already stamped (replay of a recording, forwarding). Returns the
-    /// sample's sequence number.
-    pub fn publish_stamped(
-        &mut self,
-        header: Header,
-        fill: impl FnOnce(&mut T),
-    ) -> Result<u64, TransportError> {
-        self.send(fill, |seq| {
-            let mut header = header;
-            header.seq = seq;
-            header
-        })
-    }
-
-    /// Loans a sample, lets `fill` write the payload, sets the header `header(seq)` returns
-    /// (called after `fill`, so a publish stamp taken there covers the fill), sends it and wakes
-    /// the subscribers.
-    fn send(
-        &mut self,
-        fill: impl FnOnce(&mut T),
-        header: impl FnOnce(u64) -> Header,
-    ) -> Result<u64, TransportError> {
-        let io = |op, e: String| TransportError::Io {
-            service: T::SERVICE,
-            op,
-            reason: e,
-        };
-        let sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| io("loan", reason(e)))?;
-        // SAFETY: `T: Topic` is plain old data, so every bit pattern is a valid `T`; the pool is
-        // mmap'ed shared memory that the OS zero-fills and earlier samples only overwrote with
-        // valid `T`s, so the bytes are initialised.
-        let mut sample = unsafe { sample.assume_init() };
-        fill(sample.payload_mut());
-        let seq = self.seq;
-        *sample.user_header_mut() = header(seq);
-        sample.send().map_err(|e| io("send", reason(e)))?;
-        self.seq += 1;
-        // A missed wake-up only delays the consumer to its next wake-up; the sample is sent.
-        if let Err(e) = self.notifier.notify() {
-            tracing::warn!(service = T::SERVICE, ?e, "notify failed");
-        }
-        Ok(seq)
-    }
-
-    /// Sequence number the next sample will carry (= samples published so far).
-    pub fn published(&self) -> u64 {
-        self.seq
-    }
-}
-
-/// A received sample: the payload stays in shared memory until this is dropped.
-pub type Received<T> = Sample<ipc::Service, T, Header>;
-
-/// Receives `T` samples and counts the ones lost to overflow (sequence gaps).
-#[derive(Debug)]
-pub struct Subscriber<T: Topic> {
-    subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, Header>,
-    listener: Listener<ipc::Service>,
-    /// Publisher and seq of the last sample received.
-    // Cells: `receive` takes `&self`, so a subscriber can be attached to a `Waiter` and read
-    // inside the waiter's step at the same time.
-    last: Cell<Option<(iceoryx2::identifiers::UniquePublisherId, u64)>>,
-    received: Cell<u64>,
-    lost: Cell<u64>,
-}
-
-impl<T: Topic> Subscriber<T> {
-    /// The next sample, or `None` when none is waiting. A broken connection is logged and read
-    /// as "nothing waiting": the publisher's restart reconnects it.
-    pub fn receive(&self) -> Option<Received<T>> {
-        match self.subscriber.receive() {
-            Ok(Some(sample)) => {
-                let origin = sample.origin();
-                let seq = sample.user_header().seq;
-                if let Some((last_origin, last_seq)) = self.last.get()
-                    && last_origin == origin
-                    && seq > last_seq + 1
-                {
-                    self.lost.set(self.lost.get() + seq - last_seq - 1);
-                }
-                self.last.set(Some((origin, seq)));
-                self.received.set(self.received.get() + 1);
-                Some(sample)
-            }
-            Ok(None) => None,
-            Err(e) => {
-                tracing::warn!(service = T::SERVICE, ?e, "receive failed");
-                None
-            }
-        }
-    }
-
-    /// Samples lost between two received ones of the same publisher.
-    pub fn lost(&self) -> u64 {
-        self.lost.get()
-    }
-
-    pub fn received(&self) -> u64 {
-        self.received.get()
-    }
-
-    pub fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
-    }
-
-    fn drain_wakeups(&self) {
-        // Only clears the "data waiting" signal; samples are read with `receive`.
-        let _ = self.listener.try_wait(|_| {});
-    }
-}
-
-/// Anything a [`Waiter`] can sleep on.
-pub trait Wakeable {
-    fn listener(&self) -> &Listener<ipc::Service>;
-    fn drain_wakeups(&self);
-}
-
-impl<T: Topic> Wakeable for Subscriber<T> {
-    fn listener(&self) -> &Listener<ipc::Service> {
-        Subscriber::listener(self)
-    }
-
-    fn drain_wakeups(&self) {
-        Subscriber::drain_wakeups(self)
-    }
-}
-
-/// Sleeps until a subscriber has data, a tick is due, or termination is requested.
-#[derive(Debug)]
-pub struct Waiter {
-    waitset: WaitSet<ipc::Service>,
-}
-
-impl Waiter {
-    pub fn new() -> Result<Waiter, TransportError> {
-        let waitset = WaitSetBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-            .create::<ipc::Service>()
-            .map_err(|e| TransportError::Wait(reason(e)))?;
-        Ok(Waiter { waitset })
-    }
-
-    /// Runs `step` every time one of `sources` has data or, with `tick`, at least every `tick`.
-    /// `step` drains the subscribers itself. Returns when `step` breaks or on SIGTERM/SIGINT.
-    pub fn run<E: From<TransportError>>(
-        &self,
-        sources: &[&dyn Wakeable],
-        tick: Option<Duration>,
-        mut step: impl FnMut() -> Result<ControlFlow<()>, E>,
-    ) -> Result<(), E> {
-        let mut guards = Vec::with_capacity(sources.len());
-        for s in sources {
-            guards.push(
-                self.waitset
-                    .attach_notification(s.listener())
-                    .map_err(|e| TransportError::Wait(reason(e)))?,
-            );
-        }
-        let _tick_guard = match tick {
-            Some(t) => Some(
-                self.waitset
-                    .attach_interval(t)
-                    .map_err(|e| TransportError::Wait(reason(e)))?,
-            ),
-            None => None,
-        };
-        // Samples that arrived before we attached would otherwise wait for the next wake-up.
-        if step()?.is_break() {
-            return Ok(());
-        }
-        loop {
-            let mut woke = false;
-            let result = self.waitset.wait_and_process_once_with_timeout(
-                |_| {
-                    woke = true;
-                    CallbackProgression::Continue
-                },
-                tick.unwrap_or(Duration::from_millis(500)),
-            );
-            match result {
-                Ok(WaitSetRunResult::TerminationRequest) | Ok(WaitSetRunResult::StopRequest) => {
-                    return Ok(());
-                }
-                Ok(_) => {}
-                Err(e) => return Err(TransportError::Wait(reason(e)).into()),
-            }
-            for s in sources {
-                s.drain_wakeups();
-            }
-            let _ = woke;
-            if step()?.is_break() {
-                return Ok(());
-            }
-        }
     }
 }
