@@ -1,10 +1,45 @@
 //! The one wrapper around iceoryx2: typed publishers and subscribers built from each
 //! [`Topic`]'s limits, an event service paired with every topic so consumers sleep in a
-//! WaitSet, in-place writes, sequence-gap loss counting, and one shutdown request per process
-//! from SIGTERM/SIGINT.
+//! WaitSet (together with UDP sockets, if they have any), in-place writes, sequence-gap loss
+//! counting, and one shutdown request per process from SIGTERM/SIGINT. Logging set-up lives
+//! in `refsense-cli`; iceoryx2's own log level is set here.
 //!
 //! No iceoryx2 type appears in this crate's API: services see [`Received`] (header and payload
-//! in place), [`Waiter`] and [`shutdown_requested`].
+//! in place), [`Waiter`] / [`Wake`] and [`shutdown_requested`].
+//!
+//! Waiting on topics and sockets in one loop:
+//! ```no_run
+//! use std::time::Duration;
+//! use refsense_msgs::WhistleEvent;
+//! use refsense_transport::{Transport, Waiter, WaitableSocket, Wake};
+//!
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let transport = Transport::new("example")?;
+//! let whistles = transport.subscriber::<WhistleEvent>()?;
+//! let control = WaitableSocket::new(std::net::UdpSocket::bind("0.0.0.0:3838")?);
+//! let waiter = Waiter::new()?;
+//! let on_whistle = waiter.attach(&whistles)?;
+//! let on_control = waiter.attach_socket(&control)?;
+//! loop {
+//!     match waiter.wait(Duration::from_millis(100))? {
+//!         Wake::Shutdown => break,
+//!         Wake::Timeout => { /* tick */ }
+//!         Wake::Ready(fired) => {
+//!             if fired.contains(&on_whistle) {
+//!                 while let Some(w) = whistles.receive() {
+//!                     let _ = (w.header(), w.payload());
+//!                 }
+//!             }
+//!             if fired.contains(&on_control) {
+//!                 let mut buf = [0u8; 2048];
+//!                 let _ = control.recv_from(&mut buf)?;
+//!             }
+//!         }
+//!     }
+//! }
+//! # Ok(())
+//! # }
+//! ```
 //!
 //! Isolation: the environment variable `REFSENSE_IOX_PREFIX` (default `iox2_`) prefixes every
 //! shared-memory resource, so tests and several pipelines can run side by side.
@@ -23,7 +58,7 @@ use refsense_msgs::{Header, Topic};
 
 pub use ports::{Publisher, PublisherId, Received, Subscriber};
 pub use shutdown::{handle_shutdown_signals, shutdown_requested};
-pub use wait::{Waiter, Wakeable};
+pub use wait::{Attachment, Fired, WaitableSocket, Waiter, Wake, Wakeable};
 
 /// Environment variable naming the iceoryx2 resource prefix.
 pub const PREFIX_ENV: &str = "REFSENSE_IOX_PREFIX";
