@@ -36,7 +36,7 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    refsense_transport::init_logging("audio-feature");
+    refsense_cli::init_logging("audio-feature");
     let args = Args::parse();
     let result = match args.command.unwrap_or(Command::Run) {
         Command::Run => run(args.hop),
@@ -60,7 +60,7 @@ fn run(hop: usize) -> anyhow::Result<std::process::ExitCode> {
     Waiter::new()?.run(&[&chunks], None, || -> anyhow::Result<_> {
         while let Some(sample) = chunks.receive() {
             let received_ns = monotonic_ns();
-            let in_header = *sample.user_header();
+            let in_header = *sample.header();
             let mut failure = None;
             features.process(
                 in_header.stream_id,
@@ -103,7 +103,7 @@ fn extract(
         None => None,
     };
     let mut failed = false;
-    let bar = refsense_transport::progress_bar(files.len(), "files");
+    let bar = refsense_cli::progress_bar(files.len(), "files");
     for file in files {
         bar.set_message(file.display().to_string());
         match extract_one(file, hop, sink.as_mut()) {

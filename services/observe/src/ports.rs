@@ -27,7 +27,7 @@ pub fn resolve_topics(names: Option<&[String]>) -> anyhow::Result<Vec<&'static s
         let n = n.trim();
         let found = all_topics()
             .into_iter()
-            .find(|t| *t == n || t.strip_prefix("refsense/") == Some(n))
+            .find(|t| *t == n || refsense_msgs::short_service_name(t) == n)
             .with_context(|| {
                 format!(
                     "unknown topic {n:?}; known topics: {}",
@@ -102,7 +102,7 @@ impl<T: Topic> AnySubscriber for Sub<T> {
     fn drain(&self, f: &mut dyn FnMut(&Header, &[u8], u64)) {
         while let Some(s) = self.sub.receive() {
             let now = monotonic_ns();
-            f(s.user_header(), raw::payload_bytes(s.payload()), now);
+            f(s.header(), raw::payload_bytes(s.payload()), now);
         }
     }
 

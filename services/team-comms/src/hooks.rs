@@ -6,7 +6,6 @@ use anyhow::{Context, Result};
 use refsense_msgs::{Gesture, GestureEvent, Header, RobotPose, WhistleEvent};
 use serde::Deserialize;
 
-use crate::run::Event;
 use crate::time::NS_PER_MS as MS;
 
 /// Simulated receive loss (test hook): xorshift64*, deterministic per seed.
@@ -34,6 +33,15 @@ impl Loss {
         let r = self.state.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11;
         (r as f64 / (1u64 << 53) as f64) < self.probability
     }
+}
+
+/// What an injected line becomes: an own whistle or gesture (with the latency header a real
+/// sample would carry), or the robot's pose.
+#[derive(Debug)]
+pub(crate) enum Injection {
+    Whistle(Header, WhistleEvent),
+    Gesture(Header, GestureEvent),
+    Pose(RobotPose),
 }
 
 /// A whistle or gesture injected as a JSON line over loopback UDP (tests, demo).
@@ -80,7 +88,7 @@ fn full() -> f32 {
     1.0
 }
 
-pub(crate) fn injected_event(line: &[u8], now_ns: u64) -> Result<Event> {
+pub(crate) fn injected_event(line: &[u8], now_ns: u64) -> Result<Injection> {
     let injected: Injected = serde_json::from_slice(line).context("invalid injected event")?;
     Ok(match injected {
         Injected::Whistle {
@@ -103,7 +111,7 @@ pub(crate) fn injected_event(line: &[u8], now_ns: u64) -> Result<Event> {
                 distance_m: distance_m.unwrap_or(0.0),
                 ..WhistleEvent::default()
             };
-            Event::Whistle(Header::captured(start_ns, 0), e, now_ns)
+            Injection::Whistle(Header::captured(start_ns, 0), e)
         }
         Injected::Gesture {
             kind,
@@ -123,7 +131,7 @@ pub(crate) fn injected_event(line: &[u8], now_ns: u64) -> Result<Event> {
                 gesture: gesture as u8,
                 _reserved: [0; 7],
             };
-            Event::Gesture(Header::captured(first, 0), e, now_ns)
+            Injection::Gesture(Header::captured(first, 0), e)
         }
         Injected::Pose {
             x_m,
@@ -131,18 +139,15 @@ pub(crate) fn injected_event(line: &[u8], now_ns: u64) -> Result<Event> {
             theta_rad,
             confidence,
             head_yaw_rad,
-        } => Event::Pose(
-            RobotPose {
-                x_m,
-                y_m,
-                theta_rad,
-                confidence,
-                head_yaw_rad,
-                ball_age_s: -1.0,
-                ..RobotPose::default()
-            },
-            now_ns,
-        ),
+        } => Injection::Pose(RobotPose {
+            x_m,
+            y_m,
+            theta_rad,
+            confidence,
+            head_yaw_rad,
+            ball_age_s: -1.0,
+            ..RobotPose::default()
+        }),
     })
 }
 
@@ -160,13 +165,13 @@ mod tests {
     #[test]
     fn injected_lines_become_events() {
         let e = injected_event(br#"{"whistle":{"confidence":0.9}}"#, 1_000 * MS).unwrap();
-        assert!(matches!(e, Event::Whistle(_, w, _) if w.channel_mask == 0b1111));
+        assert!(matches!(e, Injection::Whistle(_, w) if w.channel_mask == 0b1111));
         let e = injected_event(
             br#"{"gesture":{"kind":"ready","probability":0.8,"age_ms":100}}"#,
             1_000 * MS,
         )
         .unwrap();
-        assert!(matches!(e, Event::Gesture(_, g, _) if g.first_frame_ns == 900 * MS));
+        assert!(matches!(e, Injection::Gesture(_, g) if g.first_frame_ns == 900 * MS));
         assert!(injected_event(br#"{"gesture":{"kind":"wave","probability":0.8}}"#, 0).is_err());
         // Nothing injected ends the service (only SIGTERM/SIGINT do).
         assert!(injected_event(br#""stop""#, 0).is_err());
@@ -176,6 +181,6 @@ mod tests {
             1_000 * MS,
         )
         .unwrap();
-        assert!(matches!(e, Event::Gesture(_, g, _) if g.first_frame_ns == 0));
+        assert!(matches!(e, Injection::Gesture(_, g) if g.first_frame_ns == 0));
     }
 }

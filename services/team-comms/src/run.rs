@@ -1,183 +1,120 @@
-//! `team-comms run`: UDP sockets and iceoryx2 ports around [`TeamComms`]. One thread per input
-//! socket stamps each datagram with its arrival time (the common clock depends on it) and hands
-//! it to the main loop, which owns the logic and every output.
+//! `team-comms run`: one thread, one wait. The control and team sockets (and the test inject
+//! socket), and the whistle, gesture and pose subscribers are attached to one iceoryx2 WaitSet
+//! ([`refsense_transport::Waiter`]). Each wake-up reads what is ready, stamps each datagram
+//! with its arrival time (the common clock depends on it), hands every input to
+//! [`TeamComms`] and acts on its output: the decision is published first (the own robot's
+//! behaviour), then team messages are broadcast and status packets go to the pinned
+//! GameController. SIGTERM/SIGINT end the wait and the service exits 0.
 
+use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc;
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::{Context, Result};
 use refsense_msgs::{
-    DecisionSource, GameState, GameStateDecision, GestureEvent, Header, RobotPose, WhistleEvent,
-    monotonic_ns,
+    DecisionSource, GameState, GameStateDecision, GestureEvent, Header, NS_PER_MS, RobotPose,
+    Stage, WhistleEvent, monotonic_ns,
 };
+use refsense_transport::{Publisher, Subscriber, Transport, WaitableSocket, Waiter, Wake};
 
 use crate::config::Config;
-use crate::hooks::{Loss, injected_event};
-use crate::service::{Input, TeamComms};
-use crate::time::NS_PER_MS as MS;
+use crate::hooks::{Injection, Loss, injected_event};
+use crate::service::{Input, Output, TeamComms};
 
-/// Datagrams and events waiting for the main loop. A sender flooding a port faster than the
-/// loop handles packets fills this; further datagrams are dropped and counted, so a flood
-/// cannot grow memory.
-const RX_QUEUE: usize = 1024;
+/// Datagrams read from one socket per wake-up at most, so a flood on one port cannot starve
+/// the other or the subscribers (the socket stays ready and the next wait returns at once).
+const MAX_DATAGRAMS_PER_WAKE: usize = 64;
+/// The longest wait without a deadline: the stats line and the shutdown check need no more.
+const MAX_WAIT: Duration = Duration::from_millis(100);
 
-pub(crate) enum Event {
-    Control(Vec<u8>, SocketAddr, u64),
-    Team(Vec<u8>, SocketAddr, u64),
-    Whistle(Header, WhistleEvent, u64),
-    Gesture(Header, GestureEvent, u64),
-    Pose(RobotPose, u64),
-    Stop,
+/// The iceoryx2 side: the robot's own events in (the decision publisher is kept apart: the
+/// waiter borrows the subscribers for the whole run).
+struct Ports {
+    _transport: Transport,
+    whistles: Subscriber<WhistleEvent>,
+    gestures: Subscriber<GestureEvent>,
+    poses: Subscriber<RobotPose>,
 }
 
-fn spawn_udp_reader(
-    name: &str,
-    socket: UdpSocket,
-    tx: mpsc::SyncSender<Event>,
-    overflow: Arc<AtomicU64>,
-    loss: Option<Arc<Mutex<Loss>>>,
-    make: impl Fn(Vec<u8>, SocketAddr, u64) -> Option<Event> + Send + 'static,
-) -> Result<()> {
-    std::thread::Builder::new()
-        .name(name.into())
-        .spawn(move || {
-            let mut buf = [0u8; 2048];
-            loop {
-                match socket.recv_from(&mut buf) {
-                    Ok((n, from)) => {
-                        let now = monotonic_ns();
-                        if let Some(l) = &loss
-                            && l.lock().map(|mut l| l.drop_next()).unwrap_or(false)
-                        {
-                            continue;
-                        }
-                        if let Some(e) = make(buf[..n].to_vec(), from, now) {
-                            match tx.try_send(e) {
-                                Ok(()) => {}
-                                Err(mpsc::TrySendError::Full(_)) => {
-                                    overflow.fetch_add(1, Ordering::Relaxed);
-                                }
-                                Err(mpsc::TrySendError::Disconnected(_)) => return,
-                            }
-                        }
-                    }
-                    Err(e) => {
-                        tracing::warn!(error = %e, "udp receive failed");
-                        std::thread::sleep(Duration::from_millis(10));
-                    }
+impl Ports {
+    fn new(player: u8) -> Result<(Ports, Publisher<GameStateDecision>)> {
+        let transport = Transport::new(&format!("team-comms-{player}"))
+            .context("failed to create the iceoryx2 node")?;
+        let decisions = transport
+            .publisher()
+            .context("failed to create the decision publisher")?;
+        let ports = Ports {
+            whistles: transport
+                .subscriber()
+                .context("failed to subscribe to whistle events")?,
+            gestures: transport
+                .subscriber()
+                .context("failed to subscribe to gesture events")?,
+            poses: transport
+                .subscriber()
+                .context("failed to subscribe to the robot's pose")?,
+            _transport: transport,
+        };
+        Ok((ports, decisions))
+    }
+}
+
+/// Where the outputs go.
+struct Sinks {
+    player: u8,
+    print: bool,
+    destinations: Vec<SocketAddr>,
+    status_port: u16,
+    status_socket: UdpSocket,
+}
+
+impl Sinks {
+    /// Acts on one output; `input` is the latency header and arrival of the iceoryx2 sample
+    /// that caused it, if one did.
+    fn emit(
+        &self,
+        logic: &TeamComms,
+        team: &UdpSocket,
+        decisions: Option<&mut Publisher<GameStateDecision>>,
+        input: Option<(Header, u64)>,
+        out: Output,
+    ) {
+        if let Some(d) = out.decision {
+            let now = monotonic_ns();
+            if let Some(publisher) = decisions {
+                let (header, received) = match input {
+                    Some((h, t)) => (Header::derived_from(&h), t),
+                    None => (Header::captured(now, 0), now),
+                };
+                if let Err(e) = publisher.publish(header, Stage::TeamComms, received, |p| *p = d) {
+                    tracing::warn!(error = %e, "decision publish failed");
                 }
             }
-        })
-        .with_context(|| format!("failed to start the {name} thread"))?;
-    Ok(())
-}
-
-/// The iceoryx2 side: a thread that sleeps on the whistle and gesture subscribers and forwards
-/// events; the decision publisher lives on the main thread.
-mod iox {
-    use super::*;
-    use core::ops::ControlFlow;
-    use refsense_transport::{Publisher, Transport, TransportError, Waiter};
-
-    /// Returns the thread's handle: join it after setting `quit`, so its iceoryx2 node is
-    /// dropped (and its shared memory removed) before the process exits.
-    pub fn spawn_subscriber(
-        node: String,
-        tx: mpsc::SyncSender<Event>,
-        quit: Arc<AtomicBool>,
-    ) -> Result<std::thread::JoinHandle<()>> {
-        let (ready_tx, ready_rx) = mpsc::channel::<Result<(), String>>();
-        let handle = std::thread::Builder::new()
-            .name("iox-rx".into())
-            .spawn(move || {
-                let setup = || -> Result<_, TransportError> {
-                    let t = Transport::new(&node)?;
-                    let w = t.subscriber::<WhistleEvent>()?;
-                    let g = t.subscriber::<GestureEvent>()?;
-                    let p = t.subscriber::<RobotPose>()?;
-                    Ok((t, w, g, p, Waiter::new()?))
-                };
-                let (_transport, whistles, gestures, poses, waiter) = match setup() {
-                    Ok(x) => {
-                        let _ = ready_tx.send(Ok(()));
-                        x
-                    }
-                    Err(e) => {
-                        let _ = ready_tx.send(Err(e.to_string()));
-                        return;
-                    }
-                };
-                let result = waiter.run::<TransportError>(
-                    &[&whistles, &gestures, &poses],
-                    Some(Duration::from_millis(100)),
-                    || {
-                        while let Some(s) = whistles.receive() {
-                            let e = Event::Whistle(*s.user_header(), *s.payload(), monotonic_ns());
-                            if tx.send(e).is_err() {
-                                return Ok(ControlFlow::Break(()));
-                            }
-                        }
-                        while let Some(s) = gestures.receive() {
-                            let e = Event::Gesture(*s.user_header(), *s.payload(), monotonic_ns());
-                            if tx.send(e).is_err() {
-                                return Ok(ControlFlow::Break(()));
-                            }
-                        }
-                        // Only the newest pose matters.
-                        let mut newest = None;
-                        while let Some(s) = poses.receive() {
-                            newest = Some(*s.payload());
-                        }
-                        if let Some(p) = newest
-                            && tx.send(Event::Pose(p, monotonic_ns())).is_err()
-                        {
-                            return Ok(ControlFlow::Break(()));
-                        }
-                        if quit.load(Ordering::Relaxed) {
-                            return Ok(ControlFlow::Break(()));
-                        }
-                        Ok(ControlFlow::Continue(()))
-                    },
-                );
-                if let Err(e) = result {
-                    tracing::error!(error = %e, "iceoryx2 wait failed");
+            let line = decision_json(self.player, now, &d);
+            if self.print {
+                print_line(&line);
+            }
+            tracing::info!(state = %line["state"], source = %line["source"], "decision");
+        }
+        for bytes in &out.team_messages {
+            for dest in &self.destinations {
+                if let Err(e) = team.send_to(bytes, dest) {
+                    tracing::warn!(%dest, error = %e, "team message send failed");
                 }
-                if whistles.lost() + gestures.lost() > 0 {
-                    tracing::warn!(
-                        whistles = whistles.lost(),
-                        gestures = gestures.lost(),
-                        "events lost to subscriber overflow"
-                    );
-                }
-                // SIGTERM/SIGINT (or the main loop ended): stop the main loop too.
-                let _ = tx.send(Event::Stop);
-            })
-            .context("failed to start the iceoryx2 thread")?;
-        ready_rx
-            .recv()
-            .context("iceoryx2 thread died during setup")?
-            .map_err(|e| anyhow::anyhow!(e))
-            .context("failed to subscribe to whistle and gesture events")?;
-        Ok(handle)
-    }
-
-    pub struct DecisionPort {
-        pub transport: Transport,
-        pub publisher: Publisher<GameStateDecision>,
-    }
-
-    pub fn decision_port(node: &str) -> Result<DecisionPort> {
-        let transport = Transport::new(node).context("failed to create the iceoryx2 node")?;
-        let publisher = transport
-            .publisher::<GameStateDecision>()
-            .context("failed to create the decision publisher")?;
-        Ok(DecisionPort {
-            transport,
-            publisher,
-        })
+            }
+            if self.print {
+                print_line(&serde_json::json!({
+                    "event": "team_sent", "player": self.player, "bytes": bytes.len(),
+                    "budget_left": logic.budget_left(),
+                }));
+            }
+        }
+        if let (Some(status), Some(gc)) = (out.status, out.game_controller) {
+            let to = SocketAddr::new(gc, self.status_port);
+            if let Err(e) = self.status_socket.send_to(&status, to) {
+                tracing::debug!(%to, error = %e, "status send failed");
+            }
+        }
     }
 }
 
@@ -220,9 +157,40 @@ fn print_line(v: &serde_json::Value) {
     let _ = out.flush();
 }
 
-fn bind(addr: &str, what: &str) -> Result<UdpSocket> {
+/// A non-blocking socket bound to `addr`, ready for the waiter.
+fn bind(addr: &str, what: &str) -> Result<WaitableSocket> {
     let socket = UdpSocket::bind(addr).with_context(|| format!("failed to bind {what} {addr}"))?;
-    Ok(socket)
+    socket
+        .set_nonblocking(true)
+        .with_context(|| format!("failed to make the {what} non-blocking"))?;
+    Ok(WaitableSocket::new(socket))
+}
+
+/// Reads at most [`MAX_DATAGRAMS_PER_WAKE`] datagrams from `socket`, each with its sender and
+/// arrival time.
+fn read_datagrams(
+    socket: &UdpSocket,
+    buf: &mut [u8],
+    loss: &mut Option<Loss>,
+    mut each: impl FnMut(&[u8], SocketAddr, u64),
+) {
+    for _ in 0..MAX_DATAGRAMS_PER_WAKE {
+        match socket.recv_from(buf) {
+            Ok((n, from)) => {
+                let now = monotonic_ns();
+                if loss.as_mut().is_some_and(Loss::drop_next) {
+                    continue;
+                }
+                each(&buf[..n], from, now);
+            }
+            Err(e) if e.kind() == ErrorKind::WouldBlock => return,
+            Err(e) if e.kind() == ErrorKind::Interrupted => {}
+            Err(e) => {
+                tracing::warn!(error = %e, "udp receive failed");
+                return;
+            }
+        }
+    }
 }
 
 /// Runs the service until SIGTERM/SIGINT.
@@ -254,69 +222,44 @@ pub fn run(config: Config) -> Result<()> {
     let team = bind(&team_bind, "team port")?;
     team.set_broadcast(true)
         .context("failed to allow broadcast on the team socket")?;
-    let team_tx = team
-        .try_clone()
-        .context("failed to clone the team socket")?;
-    let status_socket = bind("0.0.0.0:0", "status socket")?;
-
-    let (tx, rx) = mpsc::sync_channel::<Event>(RX_QUEUE);
-    let overflow = Arc::new(AtomicU64::new(0));
-    let loss = (config.test.rx_drop_probability > 0.0).then(|| {
-        Arc::new(Mutex::new(Loss::new(
-            config.test.rx_drop_probability,
-            config.test.rx_drop_seed ^ u64::from(player),
-        )))
-    });
-    spawn_udp_reader(
-        "control-rx",
-        control,
-        tx.clone(),
-        overflow.clone(),
-        loss.clone(),
-        |b, from, t| Some(Event::Control(b, from, t)),
-    )?;
-    spawn_udp_reader(
-        "team-rx",
-        team,
-        tx.clone(),
-        overflow.clone(),
-        loss,
-        |b, from, t| Some(Event::Team(b, from, t)),
-    )?;
-    if !config.test.inject_bind.is_empty() {
-        let inject = bind(&config.test.inject_bind, "inject port")?;
-        spawn_udp_reader(
-            "inject-rx",
-            inject,
-            tx.clone(),
-            overflow.clone(),
-            None,
-            |b, _, t| match injected_event(&b, t) {
-                Ok(e) => Some(e),
-                Err(e) => {
-                    tracing::warn!(error = %format!("{e:#}"), "ignored injected line");
-                    None
-                }
-            },
-        )?;
-    }
-    let stop = Arc::new(AtomicBool::new(false));
-    let mut iox_thread = None;
-    let mut decisions = if config.test.no_iceoryx {
-        for signal in [libc_sigterm(), libc_sigint()] {
-            signal_hook::flag::register(signal, stop.clone())
-                .context("failed to install the signal handler")?;
-        }
+    let inject = if config.test.inject_bind.is_empty() {
         None
     } else {
-        iox_thread = Some(iox::spawn_subscriber(
-            format!("team-comms-{player}-rx"),
-            tx.clone(),
-            stop.clone(),
-        )?);
-        Some(iox::decision_port(&format!("team-comms-{player}"))?)
+        Some(bind(&config.test.inject_bind, "inject port")?)
     };
-    drop(tx);
+    let sinks = Sinks {
+        player,
+        print: config.test.print_events,
+        destinations,
+        status_port: config.network.status_port,
+        status_socket: UdpSocket::bind("0.0.0.0:0").context("failed to bind the status socket")?,
+    };
+    let mut loss = (config.test.rx_drop_probability > 0.0).then(|| {
+        Loss::new(
+            config.test.rx_drop_probability,
+            config.test.rx_drop_seed ^ u64::from(player),
+        )
+    });
+    let (ports, mut decisions) = if config.test.no_iceoryx {
+        (None, None)
+    } else {
+        let (p, d) = Ports::new(player)?;
+        (Some(p), Some(d))
+    };
+
+    let waiter = Waiter::new().context("failed to create the wait set")?;
+    let mut attachments = vec![
+        waiter.attach_socket(&control)?,
+        waiter.attach_socket(&team)?,
+    ];
+    if let Some(s) = &inject {
+        attachments.push(waiter.attach_socket(s)?);
+    }
+    if let Some(p) = &ports {
+        attachments.push(waiter.attach(&p.whistles)?);
+        attachments.push(waiter.attach(&p.gestures)?);
+        attachments.push(waiter.attach(&p.poses)?);
+    }
 
     tracing::info!(
         team = config.team_number,
@@ -325,128 +268,105 @@ pub fn run(config: Config) -> Result<()> {
         team_port = %team_bind,
         "team-comms running"
     );
-    let print = config.test.print_events;
-    let stats_every_ns = config.test.stats_interval_ms.saturating_mul(MS);
+    let stats_every_ns = config.test.stats_interval_ms.saturating_mul(NS_PER_MS);
     let mut next_stats_ns = 0;
-    let status_port = config.network.status_port;
     let mut logic = TeamComms::new(config);
-    let stats_line = |logic: &TeamComms, overflow: u64| {
+    let stats_line = |logic: &TeamComms| {
         serde_json::json!({
             "event": "stats", "player": player, "stats": logic.stats,
-            "rx_queue_overflow": overflow, "budget_left": logic.budget_left(),
+            "budget_left": logic.budget_left(),
         })
     };
+    let mut buf = [0u8; 2048];
     loop {
-        if stop.load(Ordering::Relaxed) {
-            break;
-        }
-        if let Some(d) = &decisions
-            && d.transport.sleep(Duration::ZERO).is_break()
-        {
-            break;
-        }
         let now = monotonic_ns();
-        if print && stats_every_ns > 0 && now >= next_stats_ns {
-            print_line(&stats_line(&logic, overflow.load(Ordering::Relaxed)));
+        if sinks.print && stats_every_ns > 0 && now >= next_stats_ns {
+            print_line(&stats_line(&logic));
             next_stats_ns = now + stats_every_ns;
         }
-        let wait = Duration::from_nanos(logic.next_deadline_ns(now).saturating_sub(now))
-            .min(Duration::from_millis(100));
-        let (input_header, out) = match rx.recv_timeout(wait) {
-            Ok(Event::Control(bytes, from, t)) => (
-                None,
-                logic.process(
-                    t,
-                    Input::Control {
-                        bytes: &bytes,
-                        from: from.ip(),
-                    },
-                ),
-            ),
-            Ok(Event::Team(bytes, from, t)) => (
-                None,
-                logic.process(
-                    t,
-                    Input::Team {
-                        bytes: &bytes,
-                        from: from.ip(),
-                    },
-                ),
-            ),
-            Ok(Event::Whistle(h, e, t)) => (Some((h, t)), logic.process(t, Input::Whistle(e))),
-            Ok(Event::Gesture(h, e, t)) => (Some((h, t)), logic.process(t, Input::Gesture(e))),
-            Ok(Event::Pose(p, t)) => (None, logic.process(t, Input::Pose(p))),
-            Ok(Event::Stop) | Err(mpsc::RecvTimeoutError::Disconnected) => break,
-            Err(mpsc::RecvTimeoutError::Timeout) => (None, logic.process(now, Input::Tick)),
-        };
-        // The own robot's behaviour first: publishing takes microseconds, the sends do not.
-        if let Some(d) = out.decision {
-            let now = monotonic_ns();
-            if let Some(port) = &mut decisions {
-                let (header, received) = match input_header {
-                    Some((h, t)) => (Header::derived_from(&h), t),
-                    None => (Header::captured(now, 0), now),
-                };
-                let published = port.publisher.publish(
-                    header,
-                    refsense_msgs::Stage::TeamComms,
-                    received,
-                    |p| *p = d,
-                );
-                if let Err(e) = published {
-                    tracing::warn!(error = %e, "decision publish failed");
+        let timeout =
+            Duration::from_nanos(logic.next_deadline_ns(now).saturating_sub(now)).min(MAX_WAIT);
+        match waiter.wait(timeout)? {
+            Wake::Shutdown => break,
+            Wake::Timeout => {
+                let out = logic.process(monotonic_ns(), Input::Tick);
+                sinks.emit(&logic, &team, decisions.as_mut(), None, out);
+            }
+            Wake::Ready(_) => {
+                read_datagrams(&control, &mut buf, &mut loss, |bytes, from, t| {
+                    let from = from.ip();
+                    let out = logic.process(t, Input::Control { bytes, from });
+                    sinks.emit(&logic, &team, decisions.as_mut(), None, out);
+                });
+                read_datagrams(&team, &mut buf, &mut loss, |bytes, from, t| {
+                    let from = from.ip();
+                    let out = logic.process(t, Input::Team { bytes, from });
+                    sinks.emit(&logic, &team, decisions.as_mut(), None, out);
+                });
+                if let Some(s) = &inject {
+                    read_datagrams(s, &mut buf, &mut None, |line, _, t| {
+                        let (input, header) = match injected_event(line, t) {
+                            Ok(Injection::Whistle(h, e)) => (Input::Whistle(e), Some((h, t))),
+                            Ok(Injection::Gesture(h, e)) => (Input::Gesture(e), Some((h, t))),
+                            Ok(Injection::Pose(p)) => (Input::Pose(p), None),
+                            Err(e) => {
+                                tracing::warn!(error = %format!("{e:#}"), "ignored injected line");
+                                return;
+                            }
+                        };
+                        let out = logic.process(t, input);
+                        sinks.emit(&logic, &team, decisions.as_mut(), header, out);
+                    });
                 }
-            }
-            if print {
-                print_line(&decision_json(player, now, &d));
-            }
-            tracing::info!(
-                state = state_name(d.state),
-                source = source_name(d.source),
-                "decision"
-            );
-        }
-        for bytes in &out.team_messages {
-            for dest in &destinations {
-                if let Err(e) = team_tx.send_to(bytes, dest) {
-                    tracing::warn!(%dest, error = %e, "team message send failed");
+                if let Some(p) = &ports {
+                    while let Some(s) = p.whistles.receive() {
+                        let t = monotonic_ns();
+                        let out = logic.process(t, Input::Whistle(*s.payload()));
+                        sinks.emit(
+                            &logic,
+                            &team,
+                            decisions.as_mut(),
+                            Some((*s.header(), t)),
+                            out,
+                        );
+                    }
+                    while let Some(s) = p.gestures.receive() {
+                        let t = monotonic_ns();
+                        let out = logic.process(t, Input::Gesture(*s.payload()));
+                        sinks.emit(
+                            &logic,
+                            &team,
+                            decisions.as_mut(),
+                            Some((*s.header(), t)),
+                            out,
+                        );
+                    }
+                    // Only the newest pose matters.
+                    let mut newest = None;
+                    while let Some(s) = p.poses.receive() {
+                        newest = Some(*s.payload());
+                    }
+                    if let Some(pose) = newest {
+                        let out = logic.process(monotonic_ns(), Input::Pose(pose));
+                        sinks.emit(&logic, &team, decisions.as_mut(), None, out);
+                    }
                 }
-            }
-            if print {
-                print_line(&serde_json::json!({
-                    "event": "team_sent", "player": player, "bytes": bytes.len(),
-                    "budget_left": logic.budget_left(),
-                }));
-            }
-        }
-        if let (Some(status), Some(gc)) = (out.status, out.game_controller) {
-            let to = SocketAddr::new(gc, status_port);
-            if let Err(e) = status_socket.send_to(&status, to) {
-                tracing::debug!(%to, error = %e, "status send failed");
             }
         }
     }
-    let rx_queue_overflow = overflow.load(Ordering::Relaxed);
-    if print {
-        print_line(&stats_line(&logic, rx_queue_overflow));
-    }
-    tracing::info!(stats = ?logic.stats, rx_queue_overflow, "team-comms stopped");
-    // Unblocks an iceoryx2 thread waiting on a full queue, so the join below cannot hang.
-    drop(rx);
-    stop.store(true, Ordering::Relaxed);
-    drop(decisions);
-    if let Some(t) = iox_thread
-        && t.join().is_err()
+    drop(attachments);
+    if let Some(p) = &ports
+        && p.whistles.lost() + p.gestures.lost() > 0
     {
-        tracing::warn!("the iceoryx2 thread panicked");
+        tracing::warn!(
+            whistles = p.whistles.lost(),
+            gestures = p.gestures.lost(),
+            "events lost to subscriber overflow"
+        );
     }
+    if sinks.print {
+        print_line(&stats_line(&logic));
+    }
+    tracing::info!(stats = ?logic.stats, "team-comms stopped");
     Ok(())
-}
-
-fn libc_sigterm() -> i32 {
-    signal_hook::consts::SIGTERM
-}
-
-fn libc_sigint() -> i32 {
-    signal_hook::consts::SIGINT
 }

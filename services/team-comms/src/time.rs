@@ -1,7 +1,6 @@
 //! Time units of the service: every time is CLOCK_MONOTONIC nanoseconds (`u64`).
 
-/// Nanoseconds per millisecond.
-pub const NS_PER_MS: u64 = 1_000_000;
+pub use refsense_msgs::NS_PER_MS;
 
 /// `ms` milliseconds in nanoseconds, saturating (config values and wire offsets come from
 /// outside).

@@ -165,7 +165,7 @@ fn run_gc(gc: Arc<Gc>, socket: UdpSocket, monitor: UdpSocket, control_ports: Vec
 fn sigterm(robot: &Robot) {
     // SAFETY: kill(2) on our own child's pid; no memory is shared.
     unsafe {
-        libc::kill(robot.child.id() as i32, libc::SIGTERM);
+        libc::kill(robot.proc.pid() as i32, libc::SIGTERM);
     }
 }
 
