@@ -1,9 +1,11 @@
-//! Loading a fixed-shape ONNX model with tract, checking its I/O at load.
+//! Loading a fixed-shape ONNX model (checked at load by `refsense_onnx`) and optimising it with
+//! refsense's kernels.
 
 use std::path::Path;
 use std::sync::Arc;
 
-use anyhow::{Context as _, bail};
+use anyhow::Context as _;
+use refsense_onnx::{Dim, Io};
 use tract_onnx::prelude::*;
 
 use crate::kernels::{self, Kernels, Replaced};
@@ -32,53 +34,21 @@ pub fn load_fixed_with(
     kernels: Kernels,
 ) -> anyhow::Result<(Plan, Replaced)> {
     let name = path.display();
-    if !path.is_file() {
-        bail!("{name}: model file not found (expected an ONNX model with {contract})");
-    }
-    let model = tract_onnx::onnx()
-        .model_for_path(path)
-        .with_context(|| format!("{name}: cannot load as ONNX (expected {contract})"))?;
-    if model.inputs.len() != 1 || model.outputs.len() != 1 {
-        bail!(
-            "{name}: {} inputs and {} outputs, expected {contract}",
-            model.inputs.len(),
-            model.outputs.len()
-        );
-    }
-    let declared = format!(
-        "declared input {:?}, output {:?}",
-        model.input_fact(0)?,
-        model.output_fact(0)?
-    );
-    let typed = model
-        .with_input_fact(0, InferenceFact::dt_shape(input.0, input.1))
-        .and_then(|m| m.into_typed())
-        .map_err(|e| {
-            anyhow::anyhow!(
-                "{name}: does not accept {:?} {:?} ({declared}; expected {contract}): {e:#}",
-                input.0,
-                input.1
-            )
-        })?;
-    let out = typed.output_fact(0)?.clone();
-    let shape_ok = out.datum_type == output.0
-        && out.rank() == output.1.len()
-        && out
-            .shape
-            .iter()
-            .zip(output.1)
-            .all(|(d, &n)| *d == TDim::Val(n as i64));
-    if !shape_ok {
-        bail!(
-            "{name}: output is {out:?} for input {:?} {:?}, expected {contract}",
-            input.0,
-            input.1
-        );
-    }
+    let (input_shape, output_shape) = (fixed(input.1), fixed(output.1));
+    let typed = refsense_onnx::load_checked(
+        path,
+        Io::new(input.0, &input_shape),
+        Io::new(output.0, &output_shape),
+        contract,
+    )?;
     let (optimized, replaced) =
         kernels::optimize(typed, kernels).with_context(|| format!("{name}: optimising"))?;
     let plan = optimized
         .into_runnable()
         .with_context(|| format!("{name}: optimising"))?;
     Ok((plan, replaced))
+}
+
+fn fixed(shape: &[usize]) -> Vec<Dim> {
+    shape.iter().map(|&n| Dim::Fixed(n)).collect()
 }

@@ -10,6 +10,7 @@ use std::sync::Arc;
 
 use anyhow::{Context as _, bail};
 use refsense_dsp::BINS;
+use refsense_onnx::{Dim, Io};
 use tract_onnx::prelude::*;
 
 /// Largest batch a plan is cached for (the spectrum's channel limit); larger batches are split.
@@ -41,35 +42,13 @@ impl WhistleModel {
     /// but cannot run fails here and not on the first whistle.
     pub fn load(path: impl AsRef<Path>) -> anyhow::Result<WhistleModel> {
         let path = path.as_ref().to_path_buf();
-        let name = path.display().to_string();
-        if !path.is_file() {
-            bail!("{name}: model file not found (expected an ONNX model with {CONTRACT})");
-        }
-        let model = tract_onnx::onnx()
-            .model_for_path(&path)
-            .with_context(|| format!("{name}: cannot load as ONNX (expected {CONTRACT})"))?;
-        let (inputs, outputs) = (model.inputs.len(), model.outputs.len());
-        if inputs != 1 || outputs != 1 {
-            bail!("{name}: {inputs} inputs and {outputs} outputs, expected {CONTRACT}");
-        }
-        let declared = format!(
-            "declared input {:?}, output {:?}",
-            model.input_fact(0)?,
-            model.output_fact(0)?
-        );
-        let n = model.sym("N");
-        let typed = model
-            .with_input_fact(0, f32::fact([TDim::Sym(n.clone()), TDim::Val(BINS as i64)]).into())
-            .and_then(|m| m.into_typed())
-            .map_err(|e| anyhow::anyhow!("{name}: does not accept f32 [N, {BINS}] ({declared}; expected {CONTRACT}): {e:#}"))?;
-        let out = typed.output_fact(0)?.clone();
-        let shape_ok = out.datum_type == f32::datum_type()
-            && out.rank() == 2
-            && out.shape[0] == TDim::Sym(n.clone())
-            && out.shape[1] == TDim::Val(1);
-        if !shape_ok {
-            bail!("{name}: output is {out:?} for input f32 [N, {BINS}], expected {CONTRACT}");
-        }
+        let typed = refsense_onnx::load_checked(
+            &path,
+            Io::new(f32::datum_type(), &[Dim::Sym("N"), Dim::Fixed(BINS)]),
+            Io::new(f32::datum_type(), &[Dim::Sym("N"), Dim::Fixed(1)]),
+            CONTRACT,
+        )?;
+        let n = typed.sym("N");
         let mut m = WhistleModel {
             path,
             typed,
