@@ -3,25 +3,17 @@
 //! the region, the COCO-17 skeleton and the gesture with its probability.
 
 use std::path::Path;
-use std::sync::Once;
 
-use anyhow::{Context as _, anyhow};
+use anyhow::Context as _;
 use image::RgbImage;
 use plotters::prelude::*;
+use refsense_plot::{FAMILY, draw_err, register_font};
 
 use crate::classifier::CLASSES;
 use crate::features::{SCORE_MIN, present};
 use crate::frame::{FrameView, RoiProvider};
 use crate::load_image;
 use crate::pipeline::{Pose, PosePipeline};
-
-/// The font every label is drawn with, embedded so a machine needs no system fonts (DejaVu
-/// Sans from Debian's fonts-dejavu-core; licence beside it in shared/assets/fonts).
-static FONT: &[u8] = include_bytes!(concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/../../shared/assets/fonts/DejaVuSans.ttf"
-));
-const FAMILY: &str = "sans-serif";
 
 /// Bones and joints the model is sure of (score >= [`SCORE_MIN`], the features' "present").
 pub const SKELETON_RGB: RGBColor = RGBColor(0, 255, 255);
@@ -65,19 +57,6 @@ pub fn detect_image(
         .process(&view, roi)
         .with_context(|| format!("{}: pose inference", file.display()))?;
     Ok((img, pose))
-}
-
-fn register_font() {
-    static ONCE: Once = Once::new();
-    ONCE.call_once(|| {
-        if plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_err() {
-            panic!("the embedded DejaVuSans.ttf is a valid TrueType font");
-        }
-    });
-}
-
-fn draw_err<E: std::fmt::Display>(e: E) -> anyhow::Error {
-    anyhow!("drawing the picture: {e}")
 }
 
 /// Draws the region, skeleton and gesture label over a copy of `img`.
@@ -214,8 +193,6 @@ pub fn plot_file(
 ) -> anyhow::Result<Pose> {
     let (img, pose) = detect_image(pipeline, region, file)?;
     let picture = render(&img, &pose)?;
-    picture
-        .save_with_format(out, image::ImageFormat::Png)
-        .with_context(|| format!("{}: cannot write the PNG", out.display()))?;
+    refsense_plot::save_png(out, picture.as_raw(), picture.width(), picture.height())?;
     Ok(pose)
 }

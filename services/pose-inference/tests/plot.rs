@@ -6,6 +6,7 @@ use std::path::Path;
 use std::process::Command;
 
 use pose_inference::plot::{ROI_RGB, SKELETON_RGB};
+use refsense_plot::testing::{assert_json_lines_without_progress, assert_plot_refuses};
 
 const EXE: &str = env!("CARGO_BIN_EXE_pose-inference");
 
@@ -73,23 +74,7 @@ fn plot_of_a_missing_or_broken_image_names_it_and_exits_non_zero() {
     std::fs::write(&garbage, b"\x89PNG not really").unwrap();
     let missing = dir.path().join("missing.png");
     for file in [&garbage, &missing] {
-        let png = dir.path().join("out.png");
-        let out = Command::new(EXE)
-            .arg("plot")
-            .arg(file)
-            .arg("-o")
-            .arg(&png)
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8(out.stderr).unwrap();
-        assert!(
-            !out.status.success(),
-            "{}: exit must be non-zero",
-            file.display()
-        );
-        assert!(stderr.contains(&file.display().to_string()), "{stderr}");
-        assert!(!stderr.contains("panicked"), "{stderr}");
-        assert!(!png.exists());
+        assert_plot_refuses(EXE, file, "");
     }
 }
 
@@ -105,19 +90,5 @@ fn piped_detect_prints_json_lines_only_and_no_progress_bar() {
         .args(&files)
         .output()
         .unwrap();
-    assert!(out.status.success());
-    let stdout = String::from_utf8(out.stdout).unwrap();
-    let stderr = String::from_utf8(out.stderr).unwrap();
-    let lines: Vec<&str> = stdout.lines().collect();
-    assert_eq!(lines.len(), 3, "{stdout}");
-    for (line, file) in lines.iter().zip(&files) {
-        let v: serde_json::Value = serde_json::from_str(line).unwrap();
-        assert_eq!(v["file"], file.as_str());
-    }
-    for (name, s) in [("stdout", &stdout), ("stderr", &stderr)] {
-        assert!(
-            !s.contains('\r') && !s.contains('\u{1b}') && !s.contains("images,"),
-            "progress bytes on {name}: {s:?}"
-        );
-    }
+    assert_json_lines_without_progress(&out, &files, "images");
 }

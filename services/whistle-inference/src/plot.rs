@@ -3,25 +3,17 @@
 //! model saw), the whistle probability per frame with the threshold, and the detected events.
 
 use std::path::Path;
-use std::sync::Once;
 
-use anyhow::{Context as _, anyhow, bail};
+use anyhow::bail;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::colors::colormaps::ViridisRGB;
 use refsense_dsp::{DB_RANGE, DEFAULT_HOP, MODEL_SAMPLE_RATE_HZ, WINDOW};
+use refsense_plot::{FAMILY, draw_err, register_font};
 
 use crate::Detector;
 use crate::detector::BIN_HZ;
 use crate::offline::{self, FileReport};
-
-/// The font every label is drawn with, embedded so a machine needs no system fonts (DejaVu
-/// Sans from Debian's fonts-dejavu-core; licence beside it in shared/assets/fonts).
-static FONT: &[u8] = include_bytes!(concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/../../shared/assets/fonts/DejaVuSans.ttf"
-));
-const FAMILY: &str = "sans-serif";
 
 /// Shading of a detected event in the probability panel (drawn at [`EVENT_ALPHA`] over white).
 pub const EVENT_RGB: RGBColor = RGBColor(255, 140, 0);
@@ -162,19 +154,6 @@ impl Layout {
         let (_, y0, _, y1) = self.probability;
         y1 - 1 - ((p.clamp(0.0, 1.0)) * f64::from(y1 - y0 - 1)).round() as i32
     }
-}
-
-fn register_font() {
-    static ONCE: Once = Once::new();
-    ONCE.call_once(|| {
-        if plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_err() {
-            panic!("the embedded DejaVuSans.ttf is a valid TrueType font");
-        }
-    });
-}
-
-fn draw_err<E: std::fmt::Display>(e: E) -> anyhow::Error {
-    anyhow!("drawing the picture: {e}")
 }
 
 /// Draws `trace` into an RGB8 buffer of `opts.width` x `opts.height`.
@@ -463,14 +442,6 @@ pub fn plot_file(
         .file_stem()
         .map_or_else(|| "model".into(), |s| s.to_string_lossy().into_owned());
     let (buf, layout) = render(&trace, &det.config, &model, opts)?;
-    image::save_buffer_with_format(
-        out,
-        &buf,
-        opts.width,
-        opts.height,
-        image::ExtendedColorType::Rgb8,
-        image::ImageFormat::Png,
-    )
-    .with_context(|| format!("{}: cannot write the PNG", out.display()))?;
+    refsense_plot::save_png(out, &buf, opts.width, opts.height)?;
     Ok((trace, layout))
 }

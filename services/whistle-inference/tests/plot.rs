@@ -6,6 +6,7 @@ mod common;
 use std::process::Command;
 
 use refsense_dsp::synth;
+use refsense_plot::testing::{assert_json_lines_without_progress, assert_plot_refuses};
 use whistle_inference::plot::{self, EVENT_ALPHA, EVENT_RGB};
 
 const EXE: &str = env!("CARGO_BIN_EXE_whistle-inference");
@@ -97,26 +98,7 @@ fn plot_of_a_missing_or_broken_file_names_it_and_exits_non_zero() {
         (&missing, "not found"),
         (&short, "shorter than one STFT window"),
     ] {
-        let png = dir.path().join("out.png");
-        let out = Command::new(EXE)
-            .arg("plot")
-            .arg(file)
-            .arg("-o")
-            .arg(&png)
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8(out.stderr).unwrap();
-        assert!(
-            !out.status.success(),
-            "{}: exit must be non-zero",
-            file.display()
-        );
-        assert!(
-            stderr.contains(&file.display().to_string()) && stderr.contains(what),
-            "{what}: {stderr}"
-        );
-        assert!(!stderr.contains("panicked"), "{stderr}");
-        assert!(!png.exists(), "no picture for a bad file");
+        assert_plot_refuses(EXE, file, what);
     }
 }
 
@@ -163,23 +145,6 @@ fn piped_detect_prints_json_lines_only_and_no_progress_bar() {
         .args(&files)
         .output()
         .unwrap();
-    assert!(out.status.success());
-    let stdout = String::from_utf8(out.stdout).unwrap();
-    let stderr = String::from_utf8(out.stderr).unwrap();
-    let lines: Vec<&str> = stdout.lines().collect();
-    assert_eq!(lines.len(), 3, "{stdout}");
-    for (line, file) in lines.iter().zip(&files) {
-        let v: serde_json::Value = serde_json::from_str(line).unwrap();
-        assert_eq!(v["file"], file.display().to_string());
-    }
-    assert_eq!(
-        stdout.len(),
-        lines.iter().map(|l| l.len() + 1).sum::<usize>()
-    );
-    for (name, s) in [("stdout", &stdout), ("stderr", &stderr)] {
-        assert!(
-            !s.contains('\r') && !s.contains('\u{1b}') && !s.contains("files,"),
-            "progress bytes on {name}: {s:?}"
-        );
-    }
+    let files: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+    assert_json_lines_without_progress(&out, &files, "files");
 }
