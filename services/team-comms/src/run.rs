@@ -322,35 +322,11 @@ mod iox {
 }
 
 fn source_name(code: u8) -> &'static str {
-    match DecisionSource::from_code(code) {
-        Some(DecisionSource::GameController) => "game_controller",
-        Some(DecisionSource::OwnSignal) => "own_signal",
-        Some(DecisionSource::Teammates) => "teammates",
-        Some(DecisionSource::RolledBack) => "rolled_back",
-        None => "?",
-    }
+    DecisionSource::from_code(code).map_or("?", DecisionSource::name)
 }
 
 fn state_name(code: u8) -> &'static str {
     GameState::from_code(code).map_or("?", GameState::name)
-}
-
-/// One decision as a JSON line (demo and tests read these).
-pub fn decision_json(player: u8, now_ns: u64, d: &GameStateDecision) -> serde_json::Value {
-    serde_json::json!({
-        "event": "decision",
-        "player": player,
-        "t_ns": now_ns,
-        "state": state_name(d.state),
-        "gc_state": state_name(d.gc_state),
-        "source": source_name(d.source),
-        "since_ns": d.since_ns,
-        "expected_gc_confirmation_ns": d.expected_gc_confirmation_ns,
-        "confidence": d.confidence,
-        "set_play": d.set_play,
-        "kicking_team": d.kicking_team,
-        "supporters_mask": d.supporters_mask,
-    })
 }
 
 fn print_line(v: &serde_json::Value) {
@@ -516,7 +492,7 @@ pub fn run(config: Config) -> Result<()> {
                 }
             }
             if print {
-                print_line(&decision_json(player, now, &d));
+                print_line(&d.to_json(player, now));
             }
             tracing::info!(
                 state = state_name(d.state),

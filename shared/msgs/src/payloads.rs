@@ -105,6 +105,7 @@ impl Spectrum {
     pub fn start_s(&self) -> f64 {
         self.frame_index as f64 * f64::from(self.hop) / f64::from(self.sample_rate_hz.max(1))
     }
+
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -381,67 +382,54 @@ pub struct GestureEvent {
 // Team decision
 // ---------------------------------------------------------------------------------------------
 
-/// GameController states (control packet v18 codes).
-#[repr(u8)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum GameState {
-    Initial = 0,
-    Ready = 1,
-    Set = 2,
-    Playing = 3,
-    Finished = 4,
-    Standby = 5,
-}
+/// Declares a `#[repr(u8)]` enum with `ALL`, `from_code` and `name`: payloads store the code.
+macro_rules! code_enum {
+    ($(#[$m:meta])* $name:ident {
+        $($(#[$vm:meta])* $variant:ident = $code:literal => $word:literal),+ $(,)?
+    }) => {
+        $(#[$m])*
+        #[repr(u8)]
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        pub enum $name { $($(#[$vm])* $variant = $code),+ }
 
-impl GameState {
-    pub fn from_code(code: u8) -> Option<GameState> {
-        [
-            Self::Initial,
-            Self::Ready,
-            Self::Set,
-            Self::Playing,
-            Self::Finished,
-            Self::Standby,
-        ]
-        .into_iter()
-        .find(|s| *s as u8 == code)
-    }
+        impl $name {
+            pub const ALL: &'static [$name] = &[$($name::$variant),+];
 
-    pub fn name(self) -> &'static str {
-        match self {
-            GameState::Initial => "INITIAL",
-            GameState::Ready => "READY",
-            GameState::Set => "SET",
-            GameState::Playing => "PLAYING",
-            GameState::Finished => "FINISHED",
-            GameState::Standby => "STANDBY",
+            pub fn from_code(code: u8) -> Option<$name> {
+                match code { $($code => Some($name::$variant),)+ _ => None }
+            }
+
+            /// The name used in logs and JSON.
+            pub fn name(self) -> &'static str {
+                match self { $($name::$variant => $word),+ }
+            }
         }
-    }
+    };
 }
 
-/// Why the team acts on a state.
-#[repr(u8)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum DecisionSource {
-    GameController = 0,
-    OwnSignal = 1,
-    Teammates = 2,
-    /// A referee-triggered state was withdrawn (e.g. a motion-in-set penalty after a whistle).
-    RolledBack = 3,
-}
-
-impl DecisionSource {
-    pub fn from_code(code: u8) -> Option<DecisionSource> {
-        [
-            Self::GameController,
-            Self::OwnSignal,
-            Self::Teammates,
-            Self::RolledBack,
-        ]
-        .into_iter()
-        .find(|s| *s as u8 == code)
+code_enum!(
+    /// GameController states (control packet v18 codes; `refsense_spl::State` is the packet's
+    /// own enum, and spl's `tests/msgs_codes.rs` ties the two).
+    GameState {
+        Initial = 0 => "INITIAL",
+        Ready = 1 => "READY",
+        Set = 2 => "SET",
+        Playing = 3 => "PLAYING",
+        Finished = 4 => "FINISHED",
+        Standby = 5 => "STANDBY",
     }
-}
+);
+
+code_enum!(
+    /// Why the team acts on a state.
+    DecisionSource {
+        GameController = 0 => "game_controller",
+        OwnSignal = 1 => "own_signal",
+        Teammates = 2 => "teammates",
+        /// A referee-triggered state was withdrawn (e.g. a motion-in-set penalty after a whistle).
+        RolledBack = 3 => "rolled_back",
+    }
+);
 
 /// The state the robot's behaviour should act on.
 #[repr(C)]
@@ -466,6 +454,42 @@ pub struct GameStateDecision {
     /// Robots (bit = player number - 1) whose signals support the decision.
     pub _reserved: [u8; 3],
     pub supporters_mask: u32,
+}
+
+impl GameStateDecision {
+    /// Name of the state to act on (`?` for an unknown code).
+    pub fn state_name(&self) -> &'static str {
+        GameState::from_code(self.state).map_or("?", GameState::name)
+    }
+
+    /// Name of the state the GameController last said.
+    pub fn gc_state_name(&self) -> &'static str {
+        GameState::from_code(self.gc_state).map_or("?", GameState::name)
+    }
+
+    /// Name of the [`DecisionSource`].
+    pub fn source_name(&self) -> &'static str {
+        DecisionSource::from_code(self.source).map_or("?", DecisionSource::name)
+    }
+
+    /// The decision as `player`'s JSON line at `t_ns` (`team-comms --print`; the demo and the
+    /// tests read these).
+    pub fn to_json(&self, player: u8, t_ns: u64) -> serde_json::Value {
+        serde_json::json!({
+            "event": "decision",
+            "player": player,
+            "t_ns": t_ns,
+            "state": self.state_name(),
+            "gc_state": self.gc_state_name(),
+            "source": self.source_name(),
+            "since_ns": self.since_ns,
+            "expected_gc_confirmation_ns": self.expected_gc_confirmation_ns,
+            "confidence": self.confidence,
+            "set_play": self.set_play,
+            "kicking_team": self.kicking_team,
+            "supporters_mask": self.supporters_mask,
+        })
+    }
 }
 
 #[cfg(test)]
@@ -541,6 +565,12 @@ mod tests {
         assert_eq!(Gesture::from_code(200), None);
         assert_eq!(GameState::from_code(5), Some(GameState::Standby));
         assert_eq!(GameState::from_code(6), None);
+        for code in 0..=3 {
+            let source = DecisionSource::from_code(code).unwrap();
+            assert_eq!(source as u8, code);
+            assert!(!source.name().is_empty());
+        }
+        assert_eq!(DecisionSource::from_code(4), None);
         assert_eq!(PixelFormat::from_code(1), Some(PixelFormat::Yuyv));
         assert_eq!(SampleFormat::from_code(0), None);
         assert_eq!(
