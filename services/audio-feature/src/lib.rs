@@ -1,8 +1,8 @@
 //! Audio chunks -> spectra. A plain struct, so replay tests need no shared memory: the service
 //! loop feeds it chunks and publishes what it emits.
 
-use refsense_dsp::{FeatureFrame, FeatureStream, MODEL_SAMPLE_RATE_HZ, WINDOW};
-use refsense_msgs::{AudioChunk, Spectrum};
+use refsense_dsp::{FeatureFrame, FeatureStream, MODEL_SAMPLE_RATE_HZ};
+use refsense_msgs::AudioChunk;
 
 /// Identifies one continuous input stream; when it changes the STFT starts afresh.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -91,29 +91,3 @@ impl AudioFeature {
         });
     }
 }
-
-/// Writes one feature frame into a (stale) shared-memory spectrum, setting every used field.
-pub fn write_spectrum(frame: &FeatureFrame, hop: usize, start_ns: u64, out: &mut Spectrum) {
-    out.frame_index = frame.index;
-    out.sample_rate_hz = MODEL_SAMPLE_RATE_HZ;
-    out.window = WINDOW as u32;
-    out.hop = hop as u32;
-    out.channels = frame.features.len() as u16;
-    out._reserved = 0;
-    out.start_ns = start_ns;
-    for (c, (f, s)) in frame.features.iter().zip(&frame.stats).enumerate() {
-        out.features[c] = *f;
-        out.frame_max_db[c] = s.max_db;
-        out.level_dbfs[c] = s.level_dbfs;
-        out.clip_fraction[c] = s.clip_fraction;
-    }
-    for (dst, band) in out.band.iter_mut().zip(&frame.band) {
-        *dst = *band;
-    }
-}
-
-// The spectrum's direction band is the STFT's: one definition on each side of the topic.
-const _: () = assert!(
-    refsense_dsp::BAND_LO_BIN == refsense_msgs::SPECTRUM_BAND_LO_BIN
-        && refsense_dsp::BAND_BINS == refsense_msgs::SPECTRUM_BAND_BINS
-);

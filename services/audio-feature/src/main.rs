@@ -10,7 +10,7 @@ use refsense_dsp::{DEFAULT_HOP, FeatureStream, wav::WavStream};
 use refsense_msgs::{AudioChunk, Header, Spectrum, Stage, monotonic_ns};
 use refsense_transport::{Transport, Waiter};
 
-use audio_feature::{AudioFeature, write_spectrum};
+use audio_feature::AudioFeature;
 
 #[derive(Debug, Parser)]
 #[command(version, about = "STFT features of the microphone stream")]
@@ -69,7 +69,7 @@ fn run(hop: usize) -> anyhow::Result<std::process::ExitCode> {
                 &mut |frame, start_ns| {
                     let header = Header::derived_from(&in_header);
                     if let Err(e) = spectra.publish(header, Stage::AudioFeature, received_ns, |s| {
-                        write_spectrum(frame, hop, start_ns, s)
+                        s.write_frame(frame, hop, start_ns)
                     }) {
                         failure = Some(e);
                     }

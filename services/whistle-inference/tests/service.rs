@@ -78,18 +78,7 @@ fn service_publishes_debounced_events_with_the_latency_header() {
         let header = Header::captured(start_ns, 1);
         spectra
             .publish(header, Stage::AudioFeature, monotonic_ns(), |s| {
-                s.frame_index = f.index;
-                s.sample_rate_hz = MODEL_SAMPLE_RATE_HZ;
-                s.window = WINDOW as u32;
-                s.hop = DEFAULT_HOP as u32;
-                s.channels = f.features.len() as u16;
-                s.start_ns = start_ns;
-                for (c, (feat, st)) in f.features.iter().zip(&f.stats).enumerate() {
-                    s.features[c] = *feat;
-                    s.frame_max_db[c] = st.max_db;
-                    s.level_dbfs[c] = st.level_dbfs;
-                    s.clip_fraction[c] = st.clip_fraction;
-                }
+                s.write_frame(f, DEFAULT_HOP, start_ns)
             })
             .unwrap();
         std::thread::sleep(Duration::from_micros(1500));

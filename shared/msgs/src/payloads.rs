@@ -106,7 +106,35 @@ impl Spectrum {
         self.frame_index as f64 * f64::from(self.hop) / f64::from(self.sample_rate_hz.max(1))
     }
 
+    /// Writes one STFT feature frame (hop `hop`, first sample at `start_ns`) into a stale
+    /// loaned spectrum, setting every field a consumer reads: what audio-feature publishes and
+    /// what a test standing in for it publishes.
+    pub fn write_frame(&mut self, frame: &refsense_dsp::FeatureFrame, hop: usize, start_ns: u64) {
+        self.frame_index = frame.index;
+        self.sample_rate_hz = refsense_dsp::MODEL_SAMPLE_RATE_HZ;
+        self.window = refsense_dsp::WINDOW as u32;
+        self.hop = hop as u32;
+        self.channels = frame.features.len() as u16;
+        self._reserved = 0;
+        self.start_ns = start_ns;
+        for (c, (f, s)) in frame.features.iter().zip(&frame.stats).enumerate() {
+            self.features[c] = *f;
+            self.frame_max_db[c] = s.max_db;
+            self.level_dbfs[c] = s.level_dbfs;
+            self.clip_fraction[c] = s.clip_fraction;
+        }
+        for (dst, band) in self.band.iter_mut().zip(&frame.band) {
+            *dst = *band;
+        }
+    }
 }
+
+// The spectrum holds the STFT's frames: its bins and direction band are the STFT's.
+const _: () = assert!(
+    refsense_dsp::BINS == SPECTRUM_BINS
+        && refsense_dsp::BAND_LO_BIN == SPECTRUM_BAND_LO_BIN
+        && refsense_dsp::BAND_BINS == SPECTRUM_BAND_BINS
+);
 
 // ---------------------------------------------------------------------------------------------
 // Camera
