@@ -8,9 +8,10 @@ use clap::{Parser, Subcommand};
 use refsense_msgs::{CameraFrame, GestureEvent, Header, KeypointSet, Stage, monotonic_ns};
 use refsense_transport::{Transport, Waiter};
 
-use pose_inference::frame::{FrameView, RegionSpec, RoiProvider};
+use pose_inference::frame::RegionSpec;
 use pose_inference::pipeline::{Pose, PosePipeline};
 use pose_inference::plot;
+use pose_inference::service::{FrameId, FrameResult, PoseService};
 use pose_inference::temporal::{TemporalConfig, TemporalFilter};
 use pose_inference::{GESTURE_MODEL, MOVENET_MODEL, default_model};
 
@@ -125,64 +126,46 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(
-    mut pipeline: PosePipeline,
-    mut region: RegionSpec,
+    pipeline: PosePipeline,
+    region: RegionSpec,
     temporal: TemporalConfig,
 ) -> anyhow::Result<std::process::ExitCode> {
     let transport = Transport::new("pose-inference")?;
     let frames = transport.subscriber::<CameraFrame>()?;
     let mut keypoints = transport.publisher::<KeypointSet>()?;
     let mut events = transport.publisher::<GestureEvent>()?;
-    let mut rule = TemporalFilter::new(temporal);
-    let mut stream: Option<u32> = None;
-    let (mut processed, mut skipped, mut bad) = (0u64, 0u64, 0u64);
+    let mut service = PoseService::new(pipeline, region, temporal);
     tracing::info!(
         ?region,
         min_frames = temporal.min_frames,
         "recognising referee gestures"
     );
     Waiter::new()?.run(&[&frames], None, || -> anyhow::Result<_> {
-        // Only the newest frame: a stale frame is worth less than a fresh one, and a slow
-        // robot must not fall further and further behind the camera.
-        let mut latest = None;
-        while let Some(sample) = frames.receive() {
-            if latest.replace(sample).is_some() {
-                skipped += 1;
-            }
-        }
-        let Some(sample) = latest else {
+        let Some(sample) = service.newest(|| frames.receive()) else {
             return Ok(core::ops::ControlFlow::Continue(()));
         };
         let received_ns = monotonic_ns();
         let in_header = *sample.user_header();
-        let view = match FrameView::from_camera(sample.payload()) {
-            Ok(v) => v,
-            Err(e) => {
-                bad += 1;
+        let id = FrameId {
+            stream_id: in_header.stream_id,
+            capture_ns: in_header.capture_ns,
+        };
+        let result = service.process(id, sample.payload())?;
+        drop(sample);
+        let (pose, event) = match result {
+            FrameResult::Pose { pose, event } => (pose, event),
+            FrameResult::Unreadable(e) => {
                 tracing::warn!(seq = in_header.seq, error = %e, "camera frame dropped");
                 return Ok(core::ops::ControlFlow::Continue(()));
             }
         };
-        if stream != Some(in_header.stream_id) {
-            rule.reset();
-            stream = Some(in_header.stream_id);
-        }
-        let roi = region.roi(view.width, view.height, in_header.capture_ns);
-        let pose = pipeline.process(&view, roi)?;
-        drop(sample);
-        processed += 1;
         keypoints.publish(
             Header::derived_from(&in_header),
             Stage::PoseInference,
             received_ns,
             |k| pose.write_into(in_header.seq, k),
         )?;
-        let step = rule.push(
-            pose.classification.gesture,
-            pose.classification.probability,
-            in_header.capture_ns,
-        );
-        if let Some(event) = step.event {
+        if let Some(event) = event {
             let header = Header::derived_from(&in_header);
             events.publish(header, Stage::PoseInference, received_ns, |e| *e = event)?;
             tracing::info!(
@@ -195,10 +178,11 @@ fn run(
         }
         Ok(core::ops::ControlFlow::Continue(()))
     })?;
+    let counts = service.counts();
     tracing::info!(
-        processed,
-        skipped,
-        bad,
+        processed = counts.processed,
+        skipped = counts.skipped,
+        bad = counts.unreadable,
         frames_lost = frames.lost(),
         events = events.published(),
         "pose-inference stopped"
