@@ -96,15 +96,24 @@ pub fn add_crowd(out: &mut [f32], rate: u32, amp: f32, rng: &mut Rng) {
 /// whine, a beep, and two referee whistles (kick-off at 1.5 s, goal at 4.0 s).
 /// Returns the channels and the whistle intervals (start_s, end_s).
 pub fn demo_scene() -> (Vec<Vec<f32>>, Vec<(f32, f32)>) {
+    demo_scene_heard_by(1)
+}
+
+/// The demo's scene as robot `player`'s (1-based) microphones record it: the same whistles,
+/// beep and crowd, but the crowd noise this robot's own (other seeds) and the gear whine only
+/// where it is this robot's own gear (robot 1's). Robot 1's is [`demo_scene`].
+pub fn demo_scene_heard_by(player: u64) -> (Vec<Vec<f32>>, Vec<(f32, f32)>) {
     let rate = crate::MODEL_SAMPLE_RATE_HZ;
     let n = 6 * rate as usize;
     let whistles = vec![(1.5, 2.1), (4.0, 4.45)];
     let channels = (0..4)
         .map(|c| {
-            let mut rng = Rng::new(100 + c as u64);
+            let mut rng = Rng::new(100 * player + c as u64);
             let mut x = vec![0.0f32; n];
             add_crowd(&mut x, rate, 0.02, &mut rng);
-            add_gear_whine(&mut x, rate, 0.3, 0.9, 0.03);
+            if player == 1 {
+                add_gear_whine(&mut x, rate, 0.3, 0.9, 0.03);
+            }
             add_tone(&mut x, rate, 3.0, 0.3, 1000.0, 0.05);
             // Each microphone hears the whistle a little differently.
             let gain = 0.25 + 0.05 * c as f32;
