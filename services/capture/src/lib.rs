@@ -1,8 +1,13 @@
-//! Audio capture sources: ALSA devices (the NAO's microphones) and WAV replay. Each source
-//! yields planar f32 blocks with the CLOCK_MONOTONIC time of their first sample; the service
-//! loop in `main.rs` writes them in place into shared memory.
+//! Capture sources. Audio: ALSA devices (the NAO's microphones) and WAV replay; each yields
+//! planar f32 blocks with the CLOCK_MONOTONIC time of their first sample, which the service
+//! loop in `main.rs` writes in place into shared memory. Camera ([`camera`]): image replay and
+//! V4L2 (feature `v4l2`), run by [`camera::run_camera`] on its own thread with its own node.
 
 pub mod alsa_source;
+pub mod camera;
+pub mod camera_images;
+#[cfg(feature = "v4l2")]
+pub mod camera_v4l2;
 pub mod wav_source;
 
 use refsense_msgs::{AUDIO_MAX_CHANNELS, AUDIO_MAX_FRAMES, AudioChunk, SampleFormat};

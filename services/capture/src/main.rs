@@ -1,13 +1,6 @@
 //! `capture`: microphone (ALSA) or WAV replay -> `refsense/audio/chunk`; camera (V4L2) or
 //! image replay -> `refsense/camera/frame` on its own thread. Either part is optional.
 
-// The camera modules belong to the binary (the library crate is the audio part); the camera
-// loop runs on its own thread with its own iceoryx2 node.
-mod camera;
-mod camera_images;
-#[cfg(feature = "v4l2")]
-mod camera_v4l2;
-
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -20,6 +13,7 @@ use refsense_transport::Transport;
 use capture::alsa_source::{AlsaConfig, AlsaFormat, AlsaSource};
 use capture::wav_source::WavSource;
 use capture::{AudioSource, Next, Pace};
+use capture::{camera, camera_images};
 
 #[derive(Debug, Parser)]
 #[command(
