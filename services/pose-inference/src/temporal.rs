@@ -33,7 +33,7 @@ struct Run {
 
 /// What one frame did to the rule.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Step {
+pub struct RuleOutput {
     /// The confirmed gesture at this frame (`None` while no class has held long enough).
     pub gesture: Gesture,
     /// Mean per-frame probability of the current run.
@@ -71,7 +71,7 @@ impl TemporalFilter {
     }
 
     /// Feeds one frame's single-frame answer, with the frame's capture time.
-    pub fn push(&mut self, gesture: Gesture, probability: f32, frame_ns: u64) -> Step {
+    pub fn push(&mut self, gesture: Gesture, probability: f32, frame_ns: u64) -> RuleOutput {
         let continues = matches!(&self.run, Some(r) if r.gesture == gesture
             && frame_ns >= r.last_ns
             && frame_ns - r.last_ns <= self.config.max_gap_ns);
@@ -104,7 +104,7 @@ impl TemporalFilter {
                 _reserved: [0; 7],
             }
         });
-        Step {
+        RuleOutput {
             gesture: if confirmed {
                 run.gesture
             } else {

@@ -68,7 +68,7 @@ pub fn config_for(model: &Path) -> anyhow::Result<(Config, String)> {
 
 /// Result of one frame.
 #[derive(Debug, Clone, Copy)]
-pub struct Step {
+pub struct FrameOutput {
     pub fused: Fused,
     /// The whole whistle the frame closed and the onset of the one it confirmed.
     pub events: Events,
@@ -105,7 +105,7 @@ impl Detector {
 
     /// Runs the model on every channel of the frame (one batched call), fuses and debounces;
     /// the events carry the direction and distance of the frames that make them up.
-    pub fn process(&mut self, frame: &FrameRef) -> anyhow::Result<Step> {
+    pub fn process(&mut self, frame: &FrameRef) -> anyhow::Result<FrameOutput> {
         let n = frame.channels();
         self.model.infer(&frame.features[..n], &mut self.probs)?;
         let fused = detector::fuse(&self.config, frame, &self.probs);
@@ -127,7 +127,7 @@ impl Detector {
         if let Some(e) = events.onset.as_mut() {
             self.locate(e);
         }
-        Ok(Step { fused, events })
+        Ok(FrameOutput { fused, events })
     }
 
     /// Writes the direction and distance of the frames accumulated so far into `e`.

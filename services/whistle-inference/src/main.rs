@@ -18,14 +18,15 @@ use whistle_inference::{
 #[command(version, about = "Referee whistle detection (CKCNN on tract)")]
 struct Args {
     #[command(flatten)]
-    decision: Decision,
+    detector: DetectorArgs,
     #[command(subcommand)]
     command: Option<Command>,
 }
 
-/// Model and decision settings; threshold and debounce default to the model's MANIFEST.toml.
+/// The detector's command-line settings (model, fusion, debounce, direction); threshold and
+/// debounce default to the model's MANIFEST.toml.
 #[derive(Debug, ClapArgs)]
-struct Decision {
+struct DetectorArgs {
     /// ONNX model: input `spectrum` f32 [N, 513], output `probability` f32 [N, 1].
     #[arg(long, global = true, default_value = whistle_inference::DEFAULT_MODEL)]
     model: PathBuf,
@@ -78,7 +79,7 @@ fn parse_triple(s: &str) -> Result<[f32; 3], String> {
     }
 }
 
-impl Decision {
+impl DetectorArgs {
     fn detector(&self) -> anyhow::Result<Detector> {
         let (mut c, source) = config_for(&self.model)?;
         let set = |dst: &mut f32, v: Option<f32>| {
@@ -184,14 +185,14 @@ fn main() -> ExitCode {
     refsense_transport::init_logging("whistle-inference");
     let args = Args::parse();
     let result = match args.command.unwrap_or(Command::Run) {
-        Command::Run => run(&args.decision),
-        Command::Detect { files, verbose } => detect(&args.decision, &files, verbose),
+        Command::Run => run(&args.detector),
+        Command::Detect { files, verbose } => detect(&args.detector, &files, verbose),
         Command::Eval {
             labels,
             split,
             subset,
             data,
-        } => run_eval(&args.decision, &labels, &split, &subset, &data),
+        } => run_eval(&args.detector, &labels, &split, &subset, &data),
         Command::HallEval {
             scenes,
             per_scene,
@@ -209,7 +210,7 @@ fn main() -> ExitCode {
             if let Some(t) = bearing_tolerance_deg {
                 gate.bearing_tolerance_rad = t.to_radians();
             }
-            run_hall_eval(&args.decision, &scenes, per_scene, half, &gate)
+            run_hall_eval(&args.detector, &scenes, per_scene, half, &gate)
         }
         Command::Plot {
             file,
@@ -225,7 +226,7 @@ fn main() -> ExitCode {
                 height,
                 max_hz,
             };
-            run_plot(&args.decision, &file, &out, &opts)
+            run_plot(&args.detector, &file, &out, &opts)
         }
     };
     match result {
@@ -237,8 +238,8 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(decision: &Decision) -> anyhow::Result<ExitCode> {
-    let mut det = decision.detector()?;
+fn run(settings: &DetectorArgs) -> anyhow::Result<ExitCode> {
+    let mut det = settings.detector()?;
     det.model.warm_up(4)?;
     let transport = Transport::new("whistle-inference")?;
     let spectra = transport.subscriber::<Spectrum>()?;
@@ -306,11 +307,11 @@ fn run(decision: &Decision) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn detect(decision: &Decision, files: &[PathBuf], verbose: bool) -> anyhow::Result<ExitCode> {
+fn detect(settings: &DetectorArgs, files: &[PathBuf], verbose: bool) -> anyhow::Result<ExitCode> {
     if files.is_empty() {
         anyhow::bail!("detect: no files given");
     }
-    let mut det = decision.detector()?;
+    let mut det = settings.detector()?;
     let mut failed = false;
     let bar = refsense_transport::progress_bar(files.len(), "files");
     for file in files {
@@ -336,7 +337,7 @@ fn detect(decision: &Decision, files: &[PathBuf], verbose: bool) -> anyhow::Resu
 }
 
 fn run_eval(
-    decision: &Decision,
+    settings: &DetectorArgs,
     labels: &std::path::Path,
     split: &std::path::Path,
     subset: &str,
@@ -351,7 +352,7 @@ fn run_eval(
     }
     let split = split.is_file().then_some(split);
     let labels = eval::read_labels(labels, split)?;
-    let mut det = decision.detector()?;
+    let mut det = settings.detector()?;
     let bar = refsense_transport::progress_bar(0, "files");
     let rep = eval::evaluate(&mut det, &labels, data, subset, &bar)?;
     bar.finish_and_clear();
@@ -364,7 +365,7 @@ fn run_eval(
 }
 
 fn run_hall_eval(
-    decision: &Decision,
+    settings: &DetectorArgs,
     scenes: &std::path::Path,
     per_scene: bool,
     half: hall::Half,
@@ -376,7 +377,7 @@ fn run_hall_eval(
             scenes.display()
         );
     }
-    let mut det = decision.detector()?;
+    let mut det = settings.detector()?;
     let bar = refsense_transport::progress_bar(0, "scenes");
     let mut rep = hall::evaluate(&mut det, scenes, gate, half, &bar)?;
     bar.finish_and_clear();
@@ -389,12 +390,12 @@ fn run_hall_eval(
 }
 
 fn run_plot(
-    decision: &Decision,
+    settings: &DetectorArgs,
     file: &std::path::Path,
     out: &std::path::Path,
     opts: &plot::Options,
 ) -> anyhow::Result<ExitCode> {
-    let mut det = decision.detector()?;
+    let mut det = settings.detector()?;
     let (trace, _) = plot::plot_file(&mut det, file, out, opts)?;
     eprintln!(
         "whistle-inference plot: {} -> {} ({} frames, {} whistle(s))",

@@ -76,7 +76,7 @@ pub fn detect_file_observed(
     det: &mut Detector,
     file: &Path,
     verbose: bool,
-    observe: &mut dyn FnMut(&refsense_dsp::FeatureFrame, &crate::Step, &[f32]),
+    observe: &mut dyn FnMut(&refsense_dsp::FeatureFrame, &crate::FrameOutput, &[f32]),
 ) -> anyhow::Result<FileReport> {
     det.reset();
     let mut wav = WavStream::open(file)?;
