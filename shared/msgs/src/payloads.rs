@@ -410,54 +410,78 @@ pub struct GestureEvent {
 // Team decision
 // ---------------------------------------------------------------------------------------------
 
-/// Declares a `#[repr(u8)]` enum with `ALL`, `from_code` and `name`: payloads store the code.
-macro_rules! code_enum {
-    ($(#[$m:meta])* $name:ident {
-        $($(#[$vm:meta])* $variant:ident = $code:literal => $word:literal),+ $(,)?
-    }) => {
-        $(#[$m])*
-        #[repr(u8)]
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-        pub enum $name { $($(#[$vm])* $variant = $code),+ }
-
-        impl $name {
-            pub const ALL: &'static [$name] = &[$($name::$variant),+];
-
-            pub fn from_code(code: u8) -> Option<$name> {
-                match code { $($code => Some($name::$variant),)+ _ => None }
-            }
-
-            /// The name used in logs and JSON.
-            pub fn name(self) -> &'static str {
-                match self { $($name::$variant => $word),+ }
-            }
-        }
-    };
+/// GameController states (control packet v18 codes; `refsense_spl::State` is the packet's own
+/// enum, and spl's `tests/msgs_codes.rs` ties the two).
+#[repr(u8)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum GameState {
+    Initial = 0,
+    Ready = 1,
+    Set = 2,
+    Playing = 3,
+    Finished = 4,
+    Standby = 5,
 }
 
-code_enum!(
-    /// GameController states (control packet v18 codes; `refsense_spl::State` is the packet's
-    /// own enum, and spl's `tests/msgs_codes.rs` ties the two).
-    GameState {
-        Initial = 0 => "INITIAL",
-        Ready = 1 => "READY",
-        Set = 2 => "SET",
-        Playing = 3 => "PLAYING",
-        Finished = 4 => "FINISHED",
-        Standby = 5 => "STANDBY",
+impl GameState {
+    pub fn from_code(code: u8) -> Option<GameState> {
+        [
+            Self::Initial,
+            Self::Ready,
+            Self::Set,
+            Self::Playing,
+            Self::Finished,
+            Self::Standby,
+        ]
+        .into_iter()
+        .find(|s| *s as u8 == code)
     }
-);
 
-code_enum!(
-    /// Why the team acts on a state.
-    DecisionSource {
-        GameController = 0 => "game_controller",
-        OwnSignal = 1 => "own_signal",
-        Teammates = 2 => "teammates",
-        /// A referee-triggered state was withdrawn (e.g. a motion-in-set penalty after a whistle).
-        RolledBack = 3 => "rolled_back",
+    pub fn name(self) -> &'static str {
+        match self {
+            GameState::Initial => "INITIAL",
+            GameState::Ready => "READY",
+            GameState::Set => "SET",
+            GameState::Playing => "PLAYING",
+            GameState::Finished => "FINISHED",
+            GameState::Standby => "STANDBY",
+        }
     }
-);
+}
+
+/// Why the team acts on a state.
+#[repr(u8)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum DecisionSource {
+    GameController = 0,
+    OwnSignal = 1,
+    Teammates = 2,
+    /// A referee-triggered state was withdrawn (e.g. a motion-in-set penalty after a whistle).
+    RolledBack = 3,
+}
+
+impl DecisionSource {
+    pub fn from_code(code: u8) -> Option<DecisionSource> {
+        [
+            Self::GameController,
+            Self::OwnSignal,
+            Self::Teammates,
+            Self::RolledBack,
+        ]
+        .into_iter()
+        .find(|s| *s as u8 == code)
+    }
+
+    /// The name used in logs and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            DecisionSource::GameController => "game_controller",
+            DecisionSource::OwnSignal => "own_signal",
+            DecisionSource::Teammates => "teammates",
+            DecisionSource::RolledBack => "rolled_back",
+        }
+    }
+}
 
 /// The state the robot's behaviour should act on.
 #[repr(C)]
