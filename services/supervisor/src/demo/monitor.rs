@@ -3,7 +3,7 @@
 
 use refsense_msgs::{
     GameStateDecision, Gesture, GestureEvent, Header, KeypointSet, RobotPose, Spectrum, Stage,
-    WhistleEvent, latency::LatencyStats, monotonic_ns,
+    Topic, WhistleEvent, latency::LatencyStats, monotonic_ns,
 };
 use refsense_transport::{Publisher, Subscriber, Transport, Wakeable};
 
@@ -103,11 +103,8 @@ impl DemoMonitor {
     }
 
     fn spectra(&mut self, ports: &MonitorPorts, now: u64) {
-        while let Some(s) = ports.spectra.receive() {
-            let h = *s.user_header();
-            self.spectrum_stats.add(&h, now);
+        drain(&ports.spectra, &mut self.spectrum_stats, now, |&h, p| {
             self.frames += 1;
-            let p = s.payload();
             let t0 = *self.first_ns.get_or_insert(p.start_ns);
             let t = (p.start_ns.saturating_sub(t0)) as f64 / 1e9;
             // One line per half second of audio: what audio-feature produced.
@@ -127,14 +124,11 @@ impl DemoMonitor {
                     h.describe(now)
                 );
             }
-        }
+        });
     }
 
     fn whistles(&mut self, ports: &MonitorPorts, now: u64) {
-        while let Some(w) = ports.whistles.receive() {
-            let h = *w.user_header();
-            self.whistle_stats.add(&h, now);
-            let e = w.payload();
+        drain(&ports.whistles, &mut self.whistle_stats, now, |&h, e| {
             let t0 = self.first_ns.unwrap_or(e.start_ns);
             if e.is_onset() {
                 // Announced while the referee is still blowing: what team-comms acts on.
@@ -147,7 +141,7 @@ impl DemoMonitor {
                     e.channels_used,
                     h.describe(now)
                 );
-                continue;
+                return;
             }
             let direction = match (e.azimuth(), e.distance()) {
                 (Some(a), Some(d)) => format!(
@@ -167,14 +161,11 @@ impl DemoMonitor {
                 e.peak_frequency_hz,
                 h.describe(now)
             );
-        }
+        });
     }
 
     fn keypoints(&mut self, ports: &MonitorPorts, now: u64) {
-        while let Some(k) = ports.keypoints.receive() {
-            let h = *k.user_header();
-            self.keypoint_stats.add(&h, now);
-            let k = k.payload();
+        drain(&ports.keypoints, &mut self.keypoint_stats, now, |&h, k| {
             let t0 = *self.first_ns.get_or_insert(h.capture_ns);
             let seen = k.keypoints.iter().filter(|p| p[2] >= 0.3).count();
             let class = Gesture::from_code(k.frame_gesture).map_or("?", Gesture::name);
@@ -190,14 +181,11 @@ impl DemoMonitor {
                 rw[1],
                 h.describe(now)
             );
-        }
+        });
     }
 
     fn gestures(&mut self, ports: &MonitorPorts, now: u64) {
-        while let Some(g) = ports.gestures.receive() {
-            let h = *g.user_header();
-            self.gesture_stats.add(&h, now);
-            let g = g.payload();
+        drain(&ports.gestures, &mut self.gesture_stats, now, |&h, g| {
             let t0 = self.first_ns.unwrap_or(g.first_frame_ns);
             println!(
                 "  GESTURE {} in {} consecutive frames {:.2}-{:.2} s, probability {:.2} | latency {}",
@@ -208,14 +196,11 @@ impl DemoMonitor {
                 g.probability,
                 h.describe(now)
             );
-        }
+        });
     }
 
     fn decisions(&mut self, ports: &MonitorPorts, now: u64) {
-        while let Some(d) = ports.decisions.receive() {
-            let h = *d.user_header();
-            self.decision_stats.add(&h, now);
-            let d = d.payload();
+        drain(&ports.decisions, &mut self.decision_stats, now, |_, d| {
             let t0 = self.first_ns.unwrap_or(d.since_ns);
             println!(
                 "  TEAM DECISION (robot 1): act on {} since {:.2} s (GameController says {}), because: {}, confidence {:.2}, supporters {:#b}{}",
@@ -234,7 +219,7 @@ impl DemoMonitor {
                     String::new()
                 }
             );
-        }
+        });
     }
 
     /// The closing counts and per-stage latency tables of the stages that ran.
@@ -278,5 +263,19 @@ impl DemoMonitor {
                 self.decision_stats.table()
             );
         }
+    }
+}
+
+/// Takes every waiting sample of `sub`: adds its latency to `stats`, then shows it to `print`.
+fn drain<T: Topic>(
+    sub: &Subscriber<T>,
+    stats: &mut LatencyStats,
+    now: u64,
+    mut print: impl FnMut(&Header, &T),
+) {
+    while let Some(sample) = sub.receive() {
+        let h = *sample.user_header();
+        stats.add(&h, now);
+        print(&h, sample.payload());
     }
 }
