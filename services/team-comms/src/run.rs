@@ -12,8 +12,8 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use refsense_msgs::{
-    DecisionSource, GameState, GameStateDecision, GestureEvent, Header, NS_PER_MS, RobotPose,
-    Stage, WhistleEvent, monotonic_ns,
+    GameStateDecision, GestureEvent, Header, NS_PER_MS, RobotPose, Stage, WhistleEvent,
+    monotonic_ns,
 };
 use refsense_transport::{Publisher, Subscriber, Transport, WaitableSocket, Waiter, Wake};
 
@@ -90,11 +90,11 @@ impl Sinks {
                     tracing::warn!(error = %e, "decision publish failed");
                 }
             }
-            let line = decision_json(self.player, now, &d);
+            let line = d.to_json(self.player, now);
             if self.print {
                 print_line(&line);
             }
-            tracing::info!(state = %line["state"], source = %line["source"], "decision");
+            tracing::info!(state = d.state_name(), source = d.source_name(), "decision");
         }
         for bytes in &out.team_messages {
             for dest in &self.destinations {
@@ -116,38 +116,6 @@ impl Sinks {
             }
         }
     }
-}
-
-fn source_name(code: u8) -> &'static str {
-    match DecisionSource::from_code(code) {
-        Some(DecisionSource::GameController) => "game_controller",
-        Some(DecisionSource::OwnSignal) => "own_signal",
-        Some(DecisionSource::Teammates) => "teammates",
-        Some(DecisionSource::RolledBack) => "rolled_back",
-        None => "?",
-    }
-}
-
-fn state_name(code: u8) -> &'static str {
-    GameState::from_code(code).map_or("?", GameState::name)
-}
-
-/// One decision as a JSON line (demo and tests read these).
-pub fn decision_json(player: u8, now_ns: u64, d: &GameStateDecision) -> serde_json::Value {
-    serde_json::json!({
-        "event": "decision",
-        "player": player,
-        "t_ns": now_ns,
-        "state": state_name(d.state),
-        "gc_state": state_name(d.gc_state),
-        "source": source_name(d.source),
-        "since_ns": d.since_ns,
-        "expected_gc_confirmation_ns": d.expected_gc_confirmation_ns,
-        "confidence": d.confidence,
-        "set_play": d.set_play,
-        "kicking_team": d.kicking_team,
-        "supporters_mask": d.supporters_mask,
-    })
 }
 
 fn print_line(v: &serde_json::Value) {

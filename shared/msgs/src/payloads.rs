@@ -106,7 +106,36 @@ impl Spectrum {
     pub fn start_s(&self) -> f64 {
         self.frame_index as f64 * f64::from(self.hop) / f64::from(self.sample_rate_hz.max(1))
     }
+
+    /// Writes one STFT feature frame (hop `hop`, first sample at `start_ns`) into a stale
+    /// loaned spectrum, setting every field a consumer reads: what audio-feature publishes and
+    /// what a test standing in for it publishes.
+    pub fn write_frame(&mut self, frame: &refsense_dsp::FeatureFrame, hop: usize, start_ns: u64) {
+        self.frame_index = frame.index;
+        self.sample_rate_hz = refsense_dsp::MODEL_SAMPLE_RATE_HZ;
+        self.window = refsense_dsp::WINDOW as u32;
+        self.hop = hop as u32;
+        self.channels = frame.features.len() as u16;
+        self._reserved = 0;
+        self.start_ns = start_ns;
+        for (c, (f, s)) in frame.features.iter().zip(&frame.stats).enumerate() {
+            self.features[c] = *f;
+            self.frame_max_db[c] = s.max_db;
+            self.level_dbfs[c] = s.level_dbfs;
+            self.clip_fraction[c] = s.clip_fraction;
+        }
+        for (dst, band) in self.band.iter_mut().zip(&frame.band) {
+            *dst = *band;
+        }
+    }
 }
+
+// The spectrum holds the STFT's frames: its bins and direction band are the STFT's.
+const _: () = assert!(
+    refsense_dsp::BINS == SPECTRUM_BINS
+        && refsense_dsp::BAND_LO_BIN == SPECTRUM_BAND_LO_BIN
+        && refsense_dsp::BAND_BINS == SPECTRUM_BAND_BINS
+);
 
 // ---------------------------------------------------------------------------------------------
 // Camera
@@ -382,7 +411,8 @@ pub struct GestureEvent {
 // Team decision
 // ---------------------------------------------------------------------------------------------
 
-/// GameController states (control packet v18 codes).
+/// GameController states (control packet v18 codes; `refsense_spl::State` is the packet's own
+/// enum, and spl's `tests/msgs_codes.rs` ties the two).
 #[repr(u8)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum GameState {
@@ -442,6 +472,16 @@ impl DecisionSource {
         .into_iter()
         .find(|s| *s as u8 == code)
     }
+
+    /// The name used in logs and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            DecisionSource::GameController => "game_controller",
+            DecisionSource::OwnSignal => "own_signal",
+            DecisionSource::Teammates => "teammates",
+            DecisionSource::RolledBack => "rolled_back",
+        }
+    }
 }
 
 /// The state the robot's behaviour should act on.
@@ -467,6 +507,42 @@ pub struct GameStateDecision {
     /// Robots (bit = player number - 1) whose signals support the decision.
     pub _reserved: [u8; 3],
     pub supporters_mask: u32,
+}
+
+impl GameStateDecision {
+    /// Name of the state to act on (`?` for an unknown code).
+    pub fn state_name(&self) -> &'static str {
+        GameState::from_code(self.state).map_or("?", GameState::name)
+    }
+
+    /// Name of the state the GameController last said.
+    pub fn gc_state_name(&self) -> &'static str {
+        GameState::from_code(self.gc_state).map_or("?", GameState::name)
+    }
+
+    /// Name of the [`DecisionSource`].
+    pub fn source_name(&self) -> &'static str {
+        DecisionSource::from_code(self.source).map_or("?", DecisionSource::name)
+    }
+
+    /// The decision as `player`'s JSON line at `t_ns` (`team-comms --print`; the demo and the
+    /// tests read these).
+    pub fn to_json(&self, player: u8, t_ns: u64) -> serde_json::Value {
+        serde_json::json!({
+            "event": "decision",
+            "player": player,
+            "t_ns": t_ns,
+            "state": self.state_name(),
+            "gc_state": self.gc_state_name(),
+            "source": self.source_name(),
+            "since_ns": self.since_ns,
+            "expected_gc_confirmation_ns": self.expected_gc_confirmation_ns,
+            "confidence": self.confidence,
+            "set_play": self.set_play,
+            "kicking_team": self.kicking_team,
+            "supporters_mask": self.supporters_mask,
+        })
+    }
 }
 
 #[cfg(test)]
@@ -542,6 +618,12 @@ mod tests {
         assert_eq!(Gesture::from_code(200), None);
         assert_eq!(GameState::from_code(5), Some(GameState::Standby));
         assert_eq!(GameState::from_code(6), None);
+        for code in 0..=3 {
+            let source = DecisionSource::from_code(code).unwrap();
+            assert_eq!(source as u8, code);
+            assert!(!source.name().is_empty());
+        }
+        assert_eq!(DecisionSource::from_code(4), None);
         assert_eq!(PixelFormat::from_code(1), Some(PixelFormat::Yuyv));
         assert_eq!(SampleFormat::from_code(0), None);
         assert_eq!(
