@@ -11,6 +11,7 @@ pub mod flat;
 pub mod jsonl;
 pub mod pipeline;
 pub mod probe;
+pub mod status;
 
 /// Directory holding this checkout's binaries (`<target-dir>/<profile>/`). The target dir is
 /// the one this test crate was built with: `CARGO_TARGET_DIR` at build time, else the

@@ -6,19 +6,20 @@
 //! GameController afterwards. A silent GameController: team-comms keeps running on the last
 //! state it was told and follows the GameController again when it comes back.
 
-use std::net::UdpSocket;
+use std::net::{SocketAddr, UdpSocket};
 use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use refsense_spl::{
-    ControlKind, ControlPacket, GestureAnnouncement, GestureKind, State, StatusPacket, TeamMessage,
+    ControlKind, ControlPacket, GestureAnnouncement, GestureKind, State, TeamMessage,
     TimeReference, WhistleAnnouncement,
 };
 use refsense_tests::jsonl::{LiveLines, stat};
 use refsense_tests::pipeline::free_udp_port;
 use refsense_tests::probe::proc_sample;
+use refsense_tests::status::StatusListener;
 use refsense_tests::{Proc, bin, wait_for};
 
 const TEAM: u8 = 24;
@@ -47,38 +48,6 @@ fn teammate(player: u8, counter: u16, whistle_ms: i32, gesture: bool) -> Vec<u8>
     .unwrap()
 }
 
-struct Status {
-    count: Arc<AtomicU64>,
-    stop: Arc<AtomicBool>,
-}
-
-impl Drop for Status {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-    }
-}
-
-fn listen_status(port: u16) -> Status {
-    let socket = UdpSocket::bind(("127.0.0.1", port)).unwrap();
-    socket
-        .set_read_timeout(Some(Duration::from_millis(50)))
-        .unwrap();
-    let count = Arc::new(AtomicU64::new(0));
-    let stop = Arc::new(AtomicBool::new(false));
-    let (c, s) = (count.clone(), stop.clone());
-    std::thread::spawn(move || {
-        let mut buf = [0u8; 256];
-        while !s.load(Ordering::Relaxed) {
-            if let Ok((n, _)) = socket.recv_from(&mut buf)
-                && StatusPacket::parse(&buf[..n]).is_ok_and(|p| p.team_number == TEAM)
-            {
-                c.fetch_add(1, Ordering::Relaxed);
-            }
-        }
-    });
-    Status { count, stop }
-}
-
 #[test]
 fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood() {
     let dir = tempfile::tempdir().unwrap();
@@ -100,7 +69,7 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
         ),
     )
     .unwrap();
-    let status = listen_status(status_port);
+    let status = StatusListener::on(SocketAddr::from(([127, 0, 0, 1], status_port)), TEAM);
     let _sink = UdpSocket::bind(("127.0.0.1", sink_port)).unwrap();
     let mut child = Command::new(bin("team-comms"))
         .args(["run", "--config", config.to_str().unwrap()])
@@ -131,11 +100,7 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
         stat(v, "control_other_team") == 20 && stat(v, "control_accepted") == 0
     });
     std::thread::sleep(Duration::from_millis(1200));
-    assert_eq!(
-        status.count.load(Ordering::Relaxed),
-        0,
-        "answered another team's GameController"
-    );
+    assert_eq!(status.count(), 0, "answered another team's GameController");
 
     // Ours: it answers with status packets.
     let mut packet = ControlPacket::new_game(TEAM, 5, 5);
@@ -146,11 +111,8 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
     };
     send_gc(&mut packet);
     assert!(
-        wait_for(Duration::from_secs(3), || (status
-            .count
-            .load(Ordering::Relaxed)
-            > 0)
-        .then_some(()))
+        wait_for(Duration::from_secs(3), || (status.count() > 0)
+            .then_some(()))
         .is_some(),
         "no status packet for our own GameController"
     );
@@ -251,11 +213,11 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
     assert_eq!(stat(&s, "team_accepted"), 3, "the flood was accepted: {s}");
 
     // It still serves the GameController.
-    let answered = status.count.load(Ordering::Relaxed);
+    let answered = status.count();
     send_gc(&mut packet);
     assert!(
         wait_for(Duration::from_secs(3), || {
-            (status.count.load(Ordering::Relaxed) > answered).then_some(())
+            (status.count() > answered).then_some(())
         })
         .is_some(),
         "no status packet after the flood"
@@ -264,13 +226,13 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
     // A silent GameController for 6 s: team-comms stays up on the last state (and keeps
     // answering the last address it knows, as the GameController may come back); when the
     // GameController comes back with a new state, the decision follows it.
-    let silent_from = status.count.load(Ordering::Relaxed);
+    let silent_from = status.count();
     std::thread::sleep(Duration::from_secs(6));
     assert!(
         tc.is_running(),
         "team-comms exited with the GameController silent"
     );
-    let status_while_silent = status.count.load(Ordering::Relaxed) - silent_from;
+    let status_while_silent = status.count() - silent_from;
     assert!(
         status_while_silent >= 8,
         "status packets stopped while the GameController was silent: {status_while_silent} in 6 s at 2/s"

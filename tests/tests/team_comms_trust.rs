@@ -14,15 +14,12 @@
 
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, UdpSocket};
 use std::process::{Command, Stdio};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
-use refsense_spl::{
-    ControlPacket, State, StatusPacket, TeamMessage, TimeReference, WhistleAnnouncement,
-};
+use refsense_spl::{ControlPacket, State, TeamMessage, TimeReference, WhistleAnnouncement};
 use refsense_tests::jsonl::{LiveLines, stat};
 use refsense_tests::pipeline::free_udp_port;
+use refsense_tests::status::StatusListener;
 use refsense_tests::{Proc, bin, wait_for};
 
 const TEAM: u8 = 24;
@@ -54,45 +51,6 @@ fn whistle_message(player: u8, counter: u16) -> Vec<u8> {
     }
     .encode()
     .unwrap()
-}
-
-/// Status packets of our team received on one host's status port.
-struct StatusListener {
-    count: Arc<AtomicU64>,
-    stop: Arc<AtomicBool>,
-}
-
-impl StatusListener {
-    fn on(last: u8, port: u16) -> StatusListener {
-        let socket = UdpSocket::bind(SocketAddr::new(host(last), port)).unwrap();
-        socket
-            .set_read_timeout(Some(Duration::from_millis(50)))
-            .unwrap();
-        let count = Arc::new(AtomicU64::new(0));
-        let stop = Arc::new(AtomicBool::new(false));
-        let (c, s) = (count.clone(), stop.clone());
-        std::thread::spawn(move || {
-            let mut buf = [0u8; 256];
-            while !s.load(Ordering::Relaxed) {
-                if let Ok((n, _)) = socket.recv_from(&mut buf)
-                    && StatusPacket::parse(&buf[..n]).is_ok_and(|p| p.team_number == TEAM)
-                {
-                    c.fetch_add(1, Ordering::Relaxed);
-                }
-            }
-        });
-        StatusListener { count, stop }
-    }
-
-    fn count(&self) -> u64 {
-        self.count.load(Ordering::Relaxed)
-    }
-}
-
-impl Drop for StatusListener {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-    }
 }
 
 fn decided_state(lines: &LiveLines) -> String {
@@ -127,9 +85,9 @@ fn team_comms_listens_only_to_its_game_controller_and_its_teammates() {
         ),
     )
     .unwrap();
-    let real_status = StatusListener::on(10, status_port);
-    let spoof_status = StatusListener::on(66, status_port);
-    let restarted_status = StatusListener::on(11, status_port);
+    let real_status = StatusListener::on(SocketAddr::new(host(10), status_port), TEAM);
+    let spoof_status = StatusListener::on(SocketAddr::new(host(66), status_port), TEAM);
+    let restarted_status = StatusListener::on(SocketAddr::new(host(11), status_port), TEAM);
     let _sink = UdpSocket::bind(("127.0.0.1", sink_port)).unwrap();
     let mut child = Command::new(bin("team-comms"))
         .args(["run", "--config", config.to_str().unwrap()])

@@ -287,27 +287,21 @@ pub fn run(config: Config) -> Result<()> {
                     });
                 }
                 if let Some(p) = &ports {
-                    while let Some(s) = p.whistles.receive() {
+                    // The robot's own events, each with the header of the sample it came in.
+                    let own = std::iter::from_fn(|| {
                         let t = monotonic_ns();
-                        let out = logic.process(t, Input::Whistle(*s.payload()));
-                        sinks.emit(
-                            &logic,
-                            &team,
-                            decisions.as_mut(),
-                            Some((*s.header(), t)),
-                            out,
-                        );
-                    }
-                    while let Some(s) = p.gestures.receive() {
-                        let t = monotonic_ns();
-                        let out = logic.process(t, Input::Gesture(*s.payload()));
-                        sinks.emit(
-                            &logic,
-                            &team,
-                            decisions.as_mut(),
-                            Some((*s.header(), t)),
-                            out,
-                        );
+                        p.whistles
+                            .receive()
+                            .map(|s| (Input::Whistle(*s.payload()), *s.header(), t))
+                            .or_else(|| {
+                                p.gestures
+                                    .receive()
+                                    .map(|s| (Input::Gesture(*s.payload()), *s.header(), t))
+                            })
+                    });
+                    for (input, header, t) in own {
+                        let out = logic.process(t, input);
+                        sinks.emit(&logic, &team, decisions.as_mut(), Some((header, t)), out);
                     }
                     // Only the newest pose matters.
                     let mut newest = None;
