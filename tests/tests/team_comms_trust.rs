@@ -186,10 +186,7 @@ fn team_comms_listens_only_to_its_game_controller_and_its_teammates() {
         }
     }
     let s = lines.stats_when("the flood", |v| {
-        stat(v, "team_wrong_address")
-            + stat(v, "team_replayed")
-            + v["rx_queue_overflow"].as_u64().unwrap()
-            >= 1_000
+        stat(v, "team_wrong_address") + stat(v, "team_replayed") >= 200
             && stat(v, "team_accepted") == 1
     });
     assert_eq!(s["budget_left"], 100, "the flood spent our budget: {s}");
