@@ -2,12 +2,13 @@
 //! come, so a test can assert each case's counters right after the case.
 
 use std::io::{BufRead as _, BufReader, Read};
+use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use serde_json::Value;
 
-use crate::wait_for;
+use crate::{Proc, bin, wait_for};
 
 /// The lines read so far from a child's stdout (a reader thread appends them).
 #[derive(Debug, Clone, Default)]
@@ -26,6 +27,19 @@ impl LiveLines {
             }
         });
         lines
+    }
+
+    /// Starts workspace binary `name` with `args` and warnings-only logs (`RUST_LOG=warn`),
+    /// reading its stdout.
+    pub fn start(name: &str, args: &[&str]) -> (Proc, LiveLines) {
+        let mut cmd = Command::new(bin(name));
+        cmd.args(args)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit());
+        let mut p = Proc::spawn(name, cmd);
+        let lines = LiveLines::read(p.child.stdout.take().expect("stdout is piped"));
+        (p, lines)
     }
 
     /// The newest line whose `event` is `event`.

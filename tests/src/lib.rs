@@ -12,6 +12,7 @@ pub mod jsonl;
 pub mod pipeline;
 pub mod probe;
 pub mod status;
+pub mod team;
 
 /// Directory holding this checkout's binaries (`<target-dir>/<profile>/`). The target dir is
 /// the one this test crate was built with: `CARGO_TARGET_DIR` at build time, else the

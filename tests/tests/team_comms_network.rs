@@ -7,45 +7,29 @@
 //! state it was told and follows the GameController again when it comes back.
 
 use std::net::{SocketAddr, UdpSocket};
-use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use refsense_spl::{
     ControlKind, ControlPacket, GestureAnnouncement, GestureKind, State, TeamMessage,
-    TimeReference, WhistleAnnouncement,
 };
 use refsense_tests::jsonl::{LiveLines, stat};
 use refsense_tests::pipeline::free_udp_port;
 use refsense_tests::probe::proc_sample;
 use refsense_tests::status::StatusListener;
-use refsense_tests::{Proc, bin, wait_for};
+use refsense_tests::{team, wait_for};
 
 const TEAM: u8 = 24;
 
 fn teammate(player: u8, counter: u16, whistle_ms: i32, gesture: bool) -> Vec<u8> {
-    TeamMessage {
-        player_number: player,
-        team_number: TEAM,
-        counter,
-        time_reference: TimeReference::SendTime,
-        whistle: Some(WhistleAnnouncement {
-            offset_ms: whistle_ms,
-            confidence: 0.9,
-            channels_voted: 4,
-            channels_used: 4,
-            source: None,
-        }),
-        gesture: gesture.then_some(GestureAnnouncement {
-            offset_ms: i32::from(counter % 1000),
-            probability: 0.9,
-            kind: GestureKind::KickInOwnTeam,
-        }),
-        status: None,
-    }
-    .encode()
-    .unwrap()
+    let mut m = team::whistle_message(TEAM, player, counter, whistle_ms, 0.9);
+    m.gesture = gesture.then_some(GestureAnnouncement {
+        offset_ms: i32::from(counter % 1000),
+        probability: 0.9,
+        kind: GestureKind::KickInOwnTeam,
+    });
+    m.encode().unwrap()
 }
 
 #[test]
@@ -71,18 +55,8 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
     .unwrap();
     let status = StatusListener::on(SocketAddr::from(([127, 0, 0, 1], status_port)), TEAM);
     let _sink = UdpSocket::bind(("127.0.0.1", sink_port)).unwrap();
-    let mut child = Command::new(bin("team-comms"))
-        .args(["run", "--config", config.to_str().unwrap()])
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    let lines = LiveLines::read(child.stdout.take().unwrap());
-    let mut tc = Proc {
-        name: "team-comms".into(),
-        child,
-    };
+    let (mut tc, lines) =
+        LiveLines::start("team-comms", &["run", "--config", config.to_str().unwrap()]);
     let pid = tc.pid();
     let gc = UdpSocket::bind("127.0.0.1:0").unwrap();
     let peer = UdpSocket::bind("127.0.0.1:0").unwrap();

@@ -13,14 +13,13 @@
 //!   followed.
 
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, UdpSocket};
-use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use refsense_spl::{ControlPacket, State, TeamMessage, TimeReference, WhistleAnnouncement};
+use refsense_spl::{ControlPacket, State};
 use refsense_tests::jsonl::{LiveLines, stat};
 use refsense_tests::pipeline::free_udp_port;
 use refsense_tests::status::StatusListener;
-use refsense_tests::{Proc, bin, wait_for};
+use refsense_tests::{team, wait_for};
 
 const TEAM: u8 = 24;
 
@@ -34,23 +33,9 @@ fn socket_on(last: u8) -> UdpSocket {
 }
 
 fn whistle_message(player: u8, counter: u16) -> Vec<u8> {
-    TeamMessage {
-        player_number: player,
-        team_number: TEAM,
-        counter,
-        time_reference: TimeReference::SendTime,
-        whistle: Some(WhistleAnnouncement {
-            offset_ms: -50,
-            confidence: 0.95,
-            channels_voted: 4,
-            channels_used: 4,
-            source: None,
-        }),
-        gesture: None,
-        status: None,
-    }
-    .encode()
-    .unwrap()
+    team::whistle_message(TEAM, player, counter, -50, 0.95)
+        .encode()
+        .unwrap()
 }
 
 fn decided_state(lines: &LiveLines) -> String {
@@ -89,18 +74,8 @@ fn team_comms_listens_only_to_its_game_controller_and_its_teammates() {
     let spoof_status = StatusListener::on(SocketAddr::new(host(66), status_port), TEAM);
     let restarted_status = StatusListener::on(SocketAddr::new(host(11), status_port), TEAM);
     let _sink = UdpSocket::bind(("127.0.0.1", sink_port)).unwrap();
-    let mut child = Command::new(bin("team-comms"))
-        .args(["run", "--config", config.to_str().unwrap()])
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    let lines = LiveLines::read(child.stdout.take().unwrap());
-    let mut tc = Proc {
-        name: "team-comms".into(),
-        child,
-    };
+    let (mut tc, lines) =
+        LiveLines::start("team-comms", &["run", "--config", config.to_str().unwrap()]);
     let control = SocketAddr::from(([127, 0, 0, 1], control_port));
     let team = SocketAddr::from(([127, 0, 0, 1], team_port));
     let inject = SocketAddr::from(([127, 0, 0, 1], inject_port));

@@ -188,8 +188,7 @@ impl GcPin {
         }
         match self.pinned {
             Some((ip, _)) if ip == from => {}
-            Some((ip, last)) if now_ns < last + self.silence_ns => {
-                let _ = ip;
+            Some((_, last)) if now_ns < last + self.silence_ns => {
                 self.log_foreign(from, "another host is the pinned GameController");
                 return GcSender::Foreign;
             }

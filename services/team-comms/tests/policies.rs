@@ -6,7 +6,7 @@ use refsense_msgs::{
 };
 use refsense_spl::{
     ControlPacket, GestureAnnouncement, GestureKind, Penalty, SetPlay, State, StatusPacket,
-    TeamMessage, TimeReference, WhistleAnnouncement,
+    TeamMessage, TimeReference,
 };
 use std::net::{IpAddr, Ipv4Addr};
 use team_comms::config::TeammateRule;
@@ -828,23 +828,9 @@ fn ready_message(player: u8, counter: u16) -> Vec<u8> {
 }
 
 fn whistle_message(player: u8, counter: u16, offset_ms: i32) -> Vec<u8> {
-    TeamMessage {
-        player_number: player,
-        team_number: TEAM,
-        counter,
-        time_reference: TimeReference::SendTime,
-        whistle: Some(WhistleAnnouncement {
-            offset_ms,
-            confidence: 0.95,
-            channels_voted: 4,
-            channels_used: 4,
-            source: None,
-        }),
-        gesture: None,
-        status: None,
-    }
-    .encode()
-    .unwrap()
+    refsense_tests::team::whistle_message(TEAM, player, counter, offset_ms, 0.95)
+        .encode()
+        .unwrap()
 }
 
 #[test]
