@@ -310,7 +310,7 @@ impl GameController {
                 packet.state = state;
                 while !stop.load(Ordering::Relaxed) {
                     if !silent.load(Ordering::Relaxed) {
-                        let _ = socket.send_to(&packet.encode(), to);
+                        let _ = socket.send_to(&packet.encode().expect("an SPL packet"), to);
                         packet.packet_number = packet.packet_number.wrapping_add(1);
                         sent.fetch_add(1, Ordering::Relaxed);
                     }

@@ -68,7 +68,7 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
     // Another game's GameController: dropped, no answer.
     let other = ControlPacket::new_game(3, 4, 5);
     for _ in 0..20 {
-        gc.send_to(&other.encode(), control).unwrap();
+        gc.send_to(&other.encode().unwrap(), control).unwrap();
     }
     lines.stats_when("another game's GameController", |v| {
         stat(v, "control_other_team") == 20 && stat(v, "control_accepted") == 0
@@ -80,7 +80,7 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
     let mut packet = ControlPacket::new_game(TEAM, 5, 5);
     packet.state = State::Playing;
     let send_gc = |packet: &mut ControlPacket| {
-        gc.send_to(&packet.encode(), control).unwrap();
+        gc.send_to(&packet.encode().unwrap(), control).unwrap();
         packet.packet_number = packet.packet_number.wrapping_add(1);
     };
     send_gc(&mut packet);
@@ -104,10 +104,10 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
     for i in 0..10u16 {
         peer.send_to(&foreign, team).unwrap(); // other team: team_other_team
         peer.send_to(b"not a team message", team).unwrap(); // team_invalid
-        peer.send_to(&packet.encode(), team).unwrap(); // control on the team port: team_invalid
+        peer.send_to(&packet.encode().unwrap(), team).unwrap(); // control on the team port: team_invalid
         peer.send_to(&teammate(1, i, 0, false), team).unwrap(); // own number: team_own_echo
         peer.send_to(&teammate(2, i, 0, false), control).unwrap(); // team msg on the control port
-        gc.send_to(&monitor.encode(), control).unwrap(); // monitor packet: control_invalid
+        gc.send_to(&monitor.encode().unwrap(), control).unwrap(); // monitor packet: control_invalid
     }
     let s = lines.stats_when("the wrong senders and ports", |v| {
         stat(v, "team_other_team") == 10
@@ -132,7 +132,7 @@ fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood(
         let (stop, sent) = (stop.clone(), sent.clone());
         floods.push(std::thread::spawn(move || {
             let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-            let other = ControlPacket::new_game(3, 4, 5).encode();
+            let other = ControlPacket::new_game(3, 4, 5).encode().unwrap();
             let mut i: u32 = 0;
             while !stop.load(Ordering::Relaxed) {
                 let bytes = match i % 4 {

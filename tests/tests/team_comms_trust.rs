@@ -88,7 +88,7 @@ fn team_comms_listens_only_to_its_game_controller_and_its_teammates() {
     packet.state = State::Set;
     packet.teams[0].message_budget = 100;
     let send_gc = |socket: &UdpSocket, packet: &mut ControlPacket| {
-        socket.send_to(&packet.encode(), control).unwrap();
+        socket.send_to(&packet.encode().unwrap(), control).unwrap();
         packet.packet_number = packet.packet_number.wrapping_add(1);
     };
     for _ in 0..3 {

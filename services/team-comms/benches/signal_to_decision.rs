@@ -94,7 +94,8 @@ fn main() {
         packet.state = state;
         packet.packet_number = packet.packet_number.wrapping_add(1);
         for p in &control {
-            gc.send_to(&packet.encode(), ("127.0.0.1", *p)).unwrap();
+            gc.send_to(&packet.encode().unwrap(), ("127.0.0.1", *p))
+                .unwrap();
         }
     };
     // Let the robots start and see the game.

@@ -3,6 +3,7 @@
 use serde::Deserialize;
 
 pub use crate::trust::{TeammateRule, TrustConfig};
+use refsense_spl::League;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -16,13 +17,16 @@ pub enum Competition {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
+    /// The league's GameController, team messages and rules: `"spl-2025"` (the default) or
+    /// `"hsl-2026"` (`league.rs` lists what it changes, including other defaults).
+    #[serde(deserialize_with = "league_by_name")]
+    pub league: League,
     pub team_number: u8,
     pub player_number: u8,
     /// Robots of the team on the field when the GameController has not told us yet.
     pub players_per_team: u8,
+    /// SPL only (the HSL has no STANDBY, so no ready delay).
     pub competition: Competition,
-    /// Control packet version we accept (18 = SPL 2025).
-    pub control_version: u8,
     /// Length of a half, for the budget reserve.
     pub half_duration_s: u32,
     /// This robot's heading in its own-team field frame (+x towards the opponent goal), rad.
@@ -44,11 +48,11 @@ pub struct Config {
 impl Default for Config {
     fn default() -> Self {
         Config {
+            league: League::Spl2025,
             team_number: 24,
             player_number: 1,
             players_per_team: 7,
             competition: Competition::ChampionsCup,
-            control_version: refsense_spl::CONTROL_VERSION,
             half_duration_s: 600,
             heading_rad: core::f32::consts::FRAC_PI_2,
             field: FieldConfig::default(),
@@ -274,8 +278,25 @@ pub struct TestConfig {
 }
 
 impl Config {
+    /// A config file's text over the defaults of its `league`.
     pub fn from_toml(text: &str) -> Result<Config, toml::de::Error> {
-        toml::from_str(text)
+        Config::from_toml_with(text, None)
+    }
+
+    /// As [`Config::from_toml`], with `league` (the command line's) replacing the file's.
+    /// The file is read once as it is (so an unknown key or a wrong type is reported with its
+    /// line), then laid over the league's defaults (`league::config_defaults`).
+    pub fn from_toml_with(text: &str, league: Option<League>) -> Result<Config, toml::de::Error> {
+        let own: Config = toml::from_str(text)?;
+        let league = league.unwrap_or(own.league);
+        let defaults = crate::league::config_defaults(league);
+        if defaults.is_empty() && own.league == league {
+            return Ok(own);
+        }
+        let mut table: toml::Table = toml::from_str(defaults)?;
+        merge(&mut table, toml::from_str(text)?);
+        table.insert("league".into(), league.name().into());
+        toml::Value::Table(table).try_into()
     }
 
     pub fn validate(&self) -> Result<(), String> {
@@ -372,6 +393,29 @@ impl Config {
     }
 }
 
+/// `over`'s keys replace `base`'s; tables merge key by key.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(key, v);
+            }
+        }
+    }
+}
+
+fn league_by_name<'de, D: serde::Deserializer<'de>>(d: D) -> Result<League, D::Error> {
+    let name = String::deserialize(d)?;
+    League::from_name(&name).ok_or_else(|| {
+        let known: Vec<&str> = League::ALL.iter().map(|l| l.name()).collect();
+        serde::de::Error::custom(format!(
+            "unknown league {name:?}, expected one of {}",
+            known.join(", ")
+        ))
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -380,7 +424,7 @@ mod tests {
     fn empty_config_takes_the_defaults_and_is_valid() {
         let c = Config::from_toml("").unwrap();
         assert_eq!(c.network.status_port, 3939);
-        assert_eq!(c.control_version, 18);
+        assert_eq!(c.league, League::Spl2025);
         c.validate().unwrap();
     }
 

@@ -32,6 +32,9 @@ pub struct Decision {
     pub supporters: u32,
 }
 
+// `stopped` is not part of a decision: it is the GameController's, published as it is now
+// (a referee signal never says play stopped or resumed).
+
 impl Decision {
     /// The GameController's own view as a decision.
     pub fn following(gc: &GcView, now_ns: u64, source: DecisionSource) -> Decision {
@@ -61,7 +64,8 @@ impl Decision {
             set_play: self.set_play.code(),
             kicking_team: self.kicking_team,
             source: self.source as u8,
-            _reserved: [0; 3],
+            stopped: u8::from(gc.is_some_and(|g| g.stopped)),
+            _reserved: [0; 2],
             supporters_mask: self.supporters,
         }
     }

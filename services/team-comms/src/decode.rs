@@ -2,19 +2,29 @@
 //!
 //! Kinds: `control` (`RGme`, what robots receive), `monitor` (`RGTD`, the GameController's
 //! true-state view: same layout, decoded for inspection, never acted on), `status` (`RGrt`),
-//! `team_message` (refsense's `RF`).
+//! `team_message` (refsense's `RF`). Control packets of both leagues (SPL v18, HSL v19) decode
+//! with the same keys; `league`, `stopped` (HSL) and the players' `warnings`/`cautions` (HSL)
+//! are there for both, `competition_phase` is null in HSL packets and `competition_type` is
+//! the HSL's division (`small`, `middle`, `large`).
 
 use refsense_spl::{
-    ControlKind, ControlPacket, StatusPacket, TeamInfo, TeamMessage, TimeReference,
-    parse_control_any,
+    ControlKind, ControlPacket, League, StatusPacket, TeamInfo, TeamMessage, TimeReference,
+    Variant, parse_control_any,
 };
 use serde_json::{Value, json};
 
-/// Decodes one packet, telling what is wrong when it is not valid.
-pub fn decode_packet(bytes: &[u8], control_version: u8) -> Result<Value, String> {
+/// Decodes one packet, telling what is wrong when it is not valid. Control packets are read in
+/// `league`'s layout, or, with `None`, in the layout of the league their version names.
+pub fn decode_packet(bytes: &[u8], league: Option<League>) -> Result<Value, String> {
+    let league = league.unwrap_or_else(|| {
+        bytes
+            .get(4)
+            .and_then(|&v| League::from_control_version(v))
+            .unwrap_or_default()
+    });
     match bytes.get(..2) {
         Some(b"RG") => match bytes.get(..4) {
-            Some(b"RGme") | Some(b"RGTD") => parse_control_any(bytes, control_version)
+            Some(b"RGme") | Some(b"RGTD") => parse_control_any(bytes, league)
                 .map(|p| control_json(&p))
                 .map_err(|e| format!("invalid control packet: {e}")),
             Some(b"RGrt") => StatusPacket::parse(bytes)
@@ -42,24 +52,33 @@ fn control_json(p: &ControlPacket) -> Value {
     json!({
         "kind": match p.kind { ControlKind::Robots => "control", ControlKind::Monitor => "monitor" },
         "header": match p.kind { ControlKind::Robots => "RGme", ControlKind::Monitor => "RGTD" },
-        "version": p.version,
+        "league": p.league().name(),
+        "version": p.version(),
         "packet_number": p.packet_number,
         "players_per_team": p.players_per_team,
-        "competition_phase": p.competition_phase.name(),
-        "competition_type": p.competition_type.name(),
+        "competition_phase": match p.variant {
+            Variant::Spl2025 { competition_phase, .. } => Some(competition_phase.name()),
+            Variant::Hsl2026 { .. } => None,
+        },
+        "competition_type": match p.variant {
+            Variant::Spl2025 { competition_type, .. } => competition_type.name(),
+            Variant::Hsl2026 { division, .. } => division.name(),
+        },
+        "stopped": p.stopped(),
         "game_phase": p.game_phase.name(),
         "state": p.state.name(),
         "set_play": p.set_play.name(),
+        "set_play_code": p.set_play.wire_code(p.league()),
         "first_half": p.first_half,
         "kicking_team": p.kicking_team,
         "kicking_team_hidden_or_none": p.kicking_team == refsense_spl::KICKING_TEAM_NONE,
         "secs_remaining": p.secs_remaining,
         "secondary_time": p.secondary_time,
-        "teams": p.teams.iter().map(team_info_json).collect::<Vec<_>>(),
+        "teams": p.teams.iter().map(|t| team_info_json(t, p.league())).collect::<Vec<_>>(),
     })
 }
 
-fn team_info_json(t: &TeamInfo) -> Value {
+fn team_info_json(t: &TeamInfo, league: League) -> Value {
     json!({
         "team_number": t.team_number,
         "field_player_colour": t.field_player_colour.name(),
@@ -72,8 +91,10 @@ fn team_info_json(t: &TeamInfo) -> Value {
         "players": t.players.iter().enumerate().map(|(i, p)| json!({
             "number": i + 1,
             "penalty": p.penalty.name(),
-            "penalty_code": p.penalty.code(),
+            "penalty_code": p.penalty.wire_code(league),
             "secs_till_unpenalised": p.secs_till_unpenalised,
+            "warnings": p.warnings,
+            "cautions": p.cautions,
         })).collect::<Vec<_>>(),
     })
 }
@@ -139,7 +160,10 @@ mod tests {
     fn control_packet_decodes_with_named_fields() {
         let mut p = ControlPacket::new_game(24, 5, 7);
         p.teams[1].players[1].penalty = refsense_spl::Penalty::IllegalMotionInStandby;
-        let v = decode_packet(&p.encode(), 18).unwrap();
+        let v = decode_packet(&p.encode().unwrap(), None).unwrap();
+        assert_eq!(v["league"], "spl-2025");
+        assert_eq!(v["competition_phase"], "round_robin");
+        assert_eq!(v["stopped"], false);
         assert_eq!(v["kind"], "control");
         assert_eq!(v["state"], "initial");
         assert_eq!(v["set_play"], "none");
@@ -154,9 +178,43 @@ mod tests {
 
     #[test]
     fn garbage_gets_a_reason() {
-        let e = decode_packet(b"hello", 18).unwrap_err();
+        let e = decode_packet(b"hello", None).unwrap_err();
         assert!(e.contains("unknown packet"), "{e}");
-        let e = decode_packet(&[b'R', b'G', b'm', b'e', 18], 18).unwrap_err();
+        let e = decode_packet(&[b'R', b'G', b'm', b'e', 18], None).unwrap_err();
         assert!(e.contains("wrong length"), "{e}");
+    }
+
+    #[test]
+    fn both_leagues_decode_with_the_same_keys() {
+        let mut p = ControlPacket::new_game_in(League::Hsl2026, 24, 5, 7);
+        p.state = refsense_spl::State::Playing;
+        p.set_play = refsense_spl::SetPlay::ThrowIn;
+        p.variant = Variant::Hsl2026 {
+            division: refsense_spl::Division::Middle,
+            stopped: true,
+        };
+        let hsl = decode_packet(&p.encode().unwrap(), None).unwrap();
+        let spl =
+            decode_packet(&ControlPacket::new_game(24, 5, 7).encode().unwrap(), None).unwrap();
+        let keys = |v: &Value| v.as_object().unwrap().keys().cloned().collect::<Vec<_>>();
+        assert_eq!(keys(&hsl), keys(&spl));
+        assert_eq!(
+            keys(&hsl["teams"][0]["players"][0]),
+            keys(&spl["teams"][0]["players"][0])
+        );
+        assert_eq!(hsl["league"], "hsl-2026");
+        assert_eq!(hsl["version"], 19);
+        assert_eq!(hsl["stopped"], true);
+        assert_eq!(hsl["competition_type"], "middle");
+        assert_eq!(hsl["competition_phase"], Value::Null);
+        assert_eq!(
+            (hsl["set_play"].clone(), hsl["set_play_code"].clone()),
+            ("throw_in".into(), 4.into())
+        );
+        assert_eq!(hsl["teams"][0]["message_budget"], 12000);
+        assert_eq!(hsl["teams"][1]["players"][19]["penalty_code"], 11);
+        // A league named on the command line refuses the other one's packets by name.
+        let e = decode_packet(&p.encode().unwrap(), Some(League::Spl2025)).unwrap_err();
+        assert!(e.contains("version 19") && e.contains("spl-2025"), "{e}");
     }
 }

@@ -11,6 +11,8 @@ pub struct GcView {
     pub set_play: SetPlay,
     pub kicking_team: u8,
     pub game_phase: GamePhase,
+    /// HSL: play is stopped (never in the SPL).
+    pub stopped: bool,
     pub opponent: u8,
     /// Local arrival of the first packet showing `state` / `set_play`.
     pub state_since_ns: u64,
@@ -94,6 +96,7 @@ impl GameController {
             set_play: packet.set_play,
             kicking_team: packet.kicking_team,
             game_phase: packet.game_phase,
+            stopped: packet.stopped(),
             opponent,
             state_since_ns: if state_changed {
                 changed_at_ns

@@ -12,6 +12,7 @@ pub mod decode;
 pub mod gc;
 pub mod gesture;
 mod hooks;
+pub mod league;
 pub mod outbox;
 pub mod pose;
 pub mod run;

@@ -23,9 +23,10 @@ enum Command {
     Decode {
         #[arg(required = true)]
         files: Vec<PathBuf>,
-        /// Control packet version to accept.
-        #[arg(long, default_value_t = refsense_spl::CONTROL_VERSION)]
-        control_version: u8,
+        /// Read control packets only in this league's layout (`spl-2025`, `hsl-2026`); by
+        /// default each in the layout its version names.
+        #[arg(long, value_parser = parse_league)]
+        league: Option<refsense_spl::League>,
     },
     /// Run the service.
     Run {
@@ -36,6 +37,10 @@ enum Command {
         team: Option<u8>,
         #[arg(long)]
         player: Option<u8>,
+        /// The league (`spl-2025`, `hsl-2026`), replacing the config file's `league` (and the
+        /// defaults it brings).
+        #[arg(long, value_parser = parse_league)]
+        league: Option<refsense_spl::League>,
         /// Address to receive control packets on (default 0.0.0.0:3838).
         #[arg(long)]
         control_bind: Option<String>,
@@ -45,22 +50,22 @@ enum Command {
 fn main() -> ExitCode {
     refsense_cli::init_logging("team-comms");
     match Cli::parse().command {
-        Command::Decode {
-            files,
-            control_version,
-        } => decode(&files, control_version),
+        Command::Decode { files, league } => decode(&files, league),
         Command::Run {
             config,
             team,
             player,
+            league,
             control_bind,
-        } => match load(config, team, player, control_bind).and_then(team_comms::run::run) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                tracing::error!("{e:#}");
-                ExitCode::FAILURE
+        } => {
+            match load(config, team, player, league, control_bind).and_then(team_comms::run::run) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    tracing::error!("{e:#}");
+                    ExitCode::FAILURE
+                }
             }
-        },
+        }
     }
 }
 
@@ -68,16 +73,17 @@ fn load(
     path: Option<PathBuf>,
     team: Option<u8>,
     player: Option<u8>,
+    league: Option<refsense_spl::League>,
     control_bind: Option<String>,
 ) -> Result<Config> {
     let mut config = match &path {
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("failed to read config {}", p.display()))?;
-            Config::from_toml(&text)
+            Config::from_toml_with(&text, league)
                 .with_context(|| format!("failed to parse config {}", p.display()))?
         }
-        None => Config::default(),
+        None => Config::from_toml_with("", league).context("league defaults")?,
     };
     if let Some(t) = team {
         config.team_number = t;
@@ -98,12 +104,17 @@ fn load(
     Ok(config)
 }
 
-fn decode(files: &[PathBuf], control_version: u8) -> ExitCode {
+fn parse_league(name: &str) -> Result<refsense_spl::League, String> {
+    refsense_spl::League::from_name(name)
+        .ok_or_else(|| format!("unknown league {name:?}, expected spl-2025 or hsl-2026"))
+}
+
+fn decode(files: &[PathBuf], league: Option<refsense_spl::League>) -> ExitCode {
     let mut failed = 0;
     for file in files {
         let result = std::fs::read(file)
             .map_err(|e| format!("cannot read: {e}"))
-            .and_then(|bytes| team_comms::decode::decode_packet(&bytes, control_version));
+            .and_then(|bytes| team_comms::decode::decode_packet(&bytes, league));
         match result {
             Ok(mut json) => {
                 json["file"] = serde_json::Value::String(file.display().to_string());

@@ -5,7 +5,7 @@
 
 use refsense_msgs::RobotPose;
 use refsense_spl::{
-    GestureAnnouncement, GestureKind, RobotStatus, State, TeamMessage, WhistleAnnouncement,
+    GestureAnnouncement, GestureKind, League, RobotStatus, State, TeamMessage, WhistleAnnouncement,
 };
 
 use crate::budget::{Budget, Priority};
@@ -59,6 +59,8 @@ pub struct TeamView<'a> {
 #[derive(Debug)]
 pub struct Outbox {
     config: BudgetConfig,
+    /// The league's team message limit.
+    max_bytes: usize,
     team_number: u8,
     me: u8,
     budget: Budget,
@@ -73,8 +75,15 @@ pub struct Outbox {
 }
 
 impl Outbox {
-    pub fn new(config: BudgetConfig, half_duration_s: u32, team_number: u8, me: u8) -> Outbox {
+    pub fn new(
+        league: League,
+        config: BudgetConfig,
+        half_duration_s: u32,
+        team_number: u8,
+        me: u8,
+    ) -> Outbox {
         Outbox {
+            max_bytes: league.team_message_max_bytes(),
             budget: Budget::new(config.clone(), half_duration_s),
             config,
             team_number,
@@ -252,8 +261,9 @@ impl Outbox {
         match message.encode() {
             Ok(bytes) => {
                 assert!(
-                    bytes.len() <= refsense_spl::TEAM_MESSAGE_MAX_BYTES,
-                    "team message format exceeds the 128-byte limit"
+                    bytes.len() <= self.max_bytes,
+                    "team message format exceeds the league's {}-byte limit",
+                    self.max_bytes
                 );
                 self.counter = self.counter.wrapping_add(1);
                 stats.team_sent += 1;

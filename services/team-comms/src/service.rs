@@ -124,6 +124,7 @@ impl TeamComms {
             gc_pin: GcPin::new(&config.trust),
             teammates: Teammates::new(&config.trust, config.team_number),
             whistle: WhistlePolicy::new(
+                config.league,
                 config.whistle.clone(),
                 config.field.clone(),
                 config.player_number,
@@ -134,6 +135,7 @@ impl TeamComms {
                 config.player_number,
             ),
             outbox: Outbox::new(
+                config.league,
                 config.budget.clone(),
                 config.half_duration_s,
                 config.team_number,
@@ -199,7 +201,7 @@ impl TeamComms {
     // GameController -------------------------------------------------------------------------
 
     fn on_control(&mut self, now_ns: u64, bytes: &[u8], from: IpAddr) {
-        let packet = match parse_control(bytes, self.config.control_version) {
+        let packet = match parse_control(bytes, self.config.league) {
             Ok(p) => p,
             Err(e) => {
                 self.stats.control_invalid += 1;
@@ -457,6 +459,12 @@ impl TeamComms {
                     },
                 );
                 self.on_ready(now_ns, e.first_frame_ns, e.probability, bit(me));
+            }
+            Some(Gesture::KickInLeft | Gesture::KickInRight)
+                if !self.config.league.hides_kicking_team() =>
+            {
+                // The GameController shows the kicking team at once: it is the truth.
+                self.stats.signals_ignored += 1;
             }
             Some(g @ (Gesture::KickInLeft | Gesture::KickInRight)) => {
                 let heading = self.pose.head_heading_rad(now_ns, self.config.heading_rad);

@@ -5,7 +5,7 @@
 
 use refsense_msgs::{RobotPose, WhistleEvent};
 use refsense_spl::field::WhistleVerdict;
-use refsense_spl::{GamePhase, State, WhistleAnnouncement};
+use refsense_spl::{GamePhase, League, State, WhistleAnnouncement};
 
 use crate::config::{FieldConfig, WhistleConfig};
 use crate::consensus::{Agreement, WhistleConsensus, WhistleDetection};
@@ -20,6 +20,8 @@ const STATE_WAIT_MS: u64 = 1_500;
 #[derive(Debug)]
 pub struct WhistlePolicy {
     config: WhistleConfig,
+    /// Whether a whistle in PLAYING can be a goal the GameController hides (SPL only).
+    goal_whistle: bool,
     /// This robot's player number.
     me: u8,
     consensus: WhistleConsensus,
@@ -31,8 +33,9 @@ pub struct WhistlePolicy {
 }
 
 impl WhistlePolicy {
-    pub fn new(config: WhistleConfig, field: FieldConfig, me: u8) -> WhistlePolicy {
+    pub fn new(league: League, config: WhistleConfig, field: FieldConfig, me: u8) -> WhistlePolicy {
         WhistlePolicy {
+            goal_whistle: crate::league::goal_whistle_matters(league),
             me,
             consensus: WhistleConsensus::new(config.clone()),
             sources: WhistleSources::new(field),
@@ -46,11 +49,12 @@ impl WhistlePolicy {
         &self.consensus
     }
 
-    /// A whistle matters in SET (kick-off) and PLAYING (goal), outside penalty shoot-outs and
-    /// timeouts, and only if it is newer than the state (no stale detections).
+    /// A whistle matters in SET (kick-off) and, where the league hides goals, PLAYING (goal),
+    /// outside penalty shoot-outs and timeouts, and only if it is newer than the state (no
+    /// stale detections).
     pub fn matters(&self, gc: Option<&GcView>, time_ns: u64) -> bool {
         gc.is_some_and(|gc| {
-            matches!(gc.state, State::Set | State::Playing)
+            (gc.state == State::Set || (gc.state == State::Playing && self.goal_whistle))
                 && matches!(gc.game_phase, GamePhase::Normal | GamePhase::Overtime)
                 && time_ns >= self.since_ns
         })
@@ -60,10 +64,9 @@ impl WhistlePolicy {
     /// have received the packet announcing SET or PLAYING yet (lost packets).
     pub fn may_matter(&self, gc: Option<&GcView>, time_ns: u64, now_ns: u64) -> bool {
         gc.is_some_and(|gc| {
-            matches!(
-                gc.state,
-                State::Standby | State::Ready | State::Set | State::Playing
-            ) && matches!(gc.game_phase, GamePhase::Normal | GamePhase::Overtime)
+            (matches!(gc.state, State::Standby | State::Ready | State::Set)
+                || (gc.state == State::Playing && self.goal_whistle))
+                && matches!(gc.game_phase, GamePhase::Normal | GamePhase::Overtime)
                 && time_ns >= self.since_ns
                 && now_ns < time_ns + ms(STATE_WAIT_MS)
         })

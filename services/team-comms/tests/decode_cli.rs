@@ -13,7 +13,7 @@ fn decode_prints_valid_files_and_names_the_invalid_ones() {
     let short = dir.path().join("short.bin");
     let mut p = ControlPacket::new_game(24, 5, 7);
     p.state = refsense_spl::State::Standby;
-    std::fs::write(&control, p.encode()).unwrap();
+    std::fs::write(&control, p.encode().unwrap()).unwrap();
     let s = StatusPacket {
         player_number: 3,
         team_number: 24,
@@ -24,7 +24,7 @@ fn decode_prints_valid_files_and_names_the_invalid_ones() {
     };
     std::fs::write(&status, s.encode().unwrap()).unwrap();
     std::fs::write(&team, TeamMessage::largest().encode().unwrap()).unwrap();
-    std::fs::write(&short, &p.encode()[..100]).unwrap();
+    std::fs::write(&short, &p.encode().unwrap()[..100]).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_team-comms"))
         .arg("decode")
         .args([&control, &short, &status, &team])

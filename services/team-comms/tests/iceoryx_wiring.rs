@@ -61,7 +61,7 @@ fn a_whistle_event_over_iceoryx2_comes_back_as_a_published_decision() {
     let mut send = |state: State| {
         packet.state = state;
         packet.packet_number = packet.packet_number.wrapping_add(1);
-        gc.send_to(&packet.encode(), ("127.0.0.1", control_port))
+        gc.send_to(&packet.encode().unwrap(), ("127.0.0.1", control_port))
             .unwrap();
     };
 

@@ -4,6 +4,7 @@
 use refsense_msgs::{
     DecisionSource, GameState, GameStateDecision, Gesture, GestureEvent, RobotPose, WhistleEvent,
 };
+use refsense_spl::League;
 use refsense_spl::{
     ControlPacket, GestureAnnouncement, GestureKind, Penalty, SetPlay, State, StatusPacket,
     TeamMessage, TimeReference,
@@ -12,6 +13,34 @@ use std::net::{IpAddr, Ipv4Addr};
 use team_comms::config::TeammateRule;
 use team_comms::config::{Competition, WhistleMode};
 use team_comms::{Config, Input, Output, TeamComms};
+
+/// A policy test that holds in every league: `fn name(league) { ... }` runs once per profile,
+/// as `name::spl_2025` and `name::hsl_2026`.
+macro_rules! in_both_leagues {
+    (fn $name:ident($league:ident) $body:block) => {
+        mod $name {
+            #[allow(unused_imports)]
+            use super::*;
+
+            fn run($league: League) $body
+
+            #[test]
+            fn spl_2025() {
+                run(League::Spl2025)
+            }
+
+            #[test]
+            fn hsl_2026() {
+                run(League::Hsl2026)
+            }
+        }
+    };
+}
+
+/// The built-in config of `league` (its defaults laid over the SPL's).
+fn config(league: League) -> Config {
+    Config::from_toml_with("", Some(league)).expect("the league's defaults")
+}
 
 const MS: u64 = 1_000_000;
 const S: u64 = 1_000 * MS;
@@ -26,6 +55,7 @@ fn robot_ip(player: u8) -> IpAddr {
 }
 
 struct Sim {
+    league: League,
     now: u64,
     robots: Vec<TeamComms>,
     gc: ControlPacket,
@@ -41,22 +71,27 @@ struct Sim {
 
 impl Sim {
     fn new(players: u8, tweak: impl Fn(&mut Config)) -> Sim {
+        Sim::new_in(League::Spl2025, players, tweak)
+    }
+
+    fn new_in(league: League, players: u8, tweak: impl Fn(&mut Config)) -> Sim {
         let robots = (1..=players)
             .map(|p| {
                 let mut c = Config {
                     team_number: TEAM,
                     player_number: p,
                     players_per_team: players,
-                    ..Config::default()
+                    ..config(league)
                 };
                 c.trust.teammates = TeammateRule::Convention;
                 tweak(&mut c);
                 TeamComms::new(c)
             })
             .collect();
-        let mut gc = ControlPacket::new_game(TEAM, OPPONENT, players);
+        let mut gc = ControlPacket::new_game_in(league, TEAM, OPPONENT, players);
         gc.kicking_team = TEAM;
         Sim {
+            league,
             now: 1_000 * S,
             robots,
             gc,
@@ -85,7 +120,7 @@ impl Sim {
             self.status.push((player, self.now));
         }
         for bytes in out.team_messages {
-            assert!(bytes.len() <= 128);
+            assert!(bytes.len() <= self.league.team_message_max_bytes());
             self.sent.push((player, bytes.clone()));
             self.gc.teams[0].message_budget = self.gc.teams[0].message_budget.saturating_sub(1);
             for j in 0..self.robots.len() {
@@ -104,7 +139,7 @@ impl Sim {
     }
 
     fn send_gc(&mut self) {
-        let bytes = self.gc.encode();
+        let bytes = self.gc.encode().expect("the league's values");
         for i in 0..self.robots.len() {
             if !self.lost() {
                 let out = self.robots[i].process(
@@ -240,163 +275,168 @@ fn source(d: &GameStateDecision) -> DecisionSource {
     DecisionSource::from_code(d.source).unwrap()
 }
 
-#[test]
-fn two_robots_hearing_the_kick_off_whistle_move_the_whole_team_to_playing() {
-    let mut sim = Sim::new(5, |_| {});
-    sim.set_state(State::Set);
-    assert!(sim.all_in(GameState::Set));
-    let t_whistle = sim.now - 200 * MS;
-    sim.whistle(2, 0.9);
-    sim.run_for(100 * MS);
-    assert!(sim.all_in(GameState::Set), "one robot is not enough");
-    sim.whistle(4, 0.8);
-    sim.run_for(300 * MS);
-    assert!(sim.all_in(GameState::Playing));
-    let d = sim.decision_of(1);
-    assert_eq!(source(&d), DecisionSource::Teammates);
-    assert_eq!(source(&sim.decision_of(2)), DecisionSource::OwnSignal);
-    assert_eq!(d.gc_state, GameState::Set as u8);
-    assert_eq!(d.supporters_mask, 0b01010);
-    assert_eq!(d.since_ns, t_whistle);
-    assert_eq!(d.expected_gc_confirmation_ns, t_whistle + 15 * S);
-    // Dedup: two announcements (plus their repeat copies) are enough; nobody else spoke.
-    let speakers: std::collections::BTreeSet<u8> = sim.sent.iter().map(|(p, _)| *p).collect();
-    assert_eq!(speakers, [2, 4].into());
-    assert_eq!(sim.sent.len(), 4);
-    // The GameController confirms 15 s later: the decision now comes from it.
-    sim.run_for(15 * S);
-    sim.set_state(State::Playing);
-    assert!(sim.all_in(GameState::Playing));
-    assert_eq!(source(&sim.decision_of(1)), DecisionSource::GameController);
-}
-
-#[test]
-fn the_team_acts_on_whistle_onsets_and_the_whole_whistle_events_change_nothing() {
-    // The referee blows for 0.8 s; two robots announce the onset 40 ms in, and (`wholes`) the
-    // whole whistle when it ends.
-    let run = |wholes: bool| {
-        let mut sim = Sim::new(5, |_| {});
+in_both_leagues! {
+    fn two_robots_hearing_the_kick_off_whistle_move_the_whole_team_to_playing(league) {
+        let mut sim = Sim::new_in(league, 5, |_| {});
         sim.set_state(State::Set);
-        let start = sim.now;
-        sim.run_for(40 * MS);
-        sim.whistle_part(2, start, WhistleEvent::ONSET);
-        sim.whistle_part(4, start + MS, WhistleEvent::ONSET);
-        sim.run_for(100 * MS);
-        assert!(
-            sim.all_in(GameState::Playing),
-            "the team moves while the whistle is still going"
-        );
-        assert_eq!(
-            sim.decision_of(1).since_ns,
-            start,
-            "the decision dates from the whistle's start"
-        );
-        sim.run_for(660 * MS);
-        if wholes {
-            sim.whistle_part(2, start, WhistleEvent::WHOLE);
-            sim.whistle_part(4, start + MS, WhistleEvent::WHOLE);
-        }
-        sim.run_for(3 * S);
-        // Not a second (goal) whistle in PLAYING.
-        assert!(sim.all_in(GameState::Playing));
-        sim.sent.len()
-    };
-    assert_eq!(
-        run(true),
-        run(false),
-        "the whole whistles are not announced to the team again"
-    );
-    // A whole event without an onset before it (the onset lost) still counts.
-    let mut sim = Sim::new(5, |_| {});
-    sim.set_state(State::Set);
-    let start = sim.now;
-    sim.run_for(500 * MS);
-    sim.whistle_part(1, start, WhistleEvent::WHOLE);
-    sim.whistle_part(3, start, WhistleEvent::WHOLE);
-    sim.run_for(100 * MS);
-    assert!(sim.all_in(GameState::Playing));
-}
-
-#[test]
-fn a_single_robots_false_whistle_does_not_move_the_team() {
-    let mut sim = Sim::new(5, |_| {});
-    sim.set_state(State::Set);
-    sim.whistle(3, 0.99);
-    sim.run_for(3 * S);
-    assert!(sim.all_in(GameState::Set));
-    // A second robot far outside the 1 s window does not pair with it either.
-    sim.whistle(1, 0.99);
-    sim.run_for(S);
-    assert!(sim.all_in(GameState::Set));
-}
-
-#[test]
-fn weighted_whistle_vote_needs_enough_confidence_and_channels() {
-    let mut sim = Sim::new(5, |c| {
-        c.whistle.mode = WhistleMode::Weighted;
-        c.whistle.min_weight = 1.5;
-    });
-    sim.set_state(State::Set);
-    sim.whistle(1, 0.7);
-    sim.whistle(2, 0.7);
-    sim.run_for(300 * MS);
-    assert!(sim.all_in(GameState::Set), "1.4 < 1.5");
-    sim.whistle(3, 0.9);
-    sim.run_for(300 * MS);
-    assert!(sim.all_in(GameState::Playing));
-}
-
-#[test]
-fn whistles_are_ignored_outside_set_and_playing() {
-    for state in [
-        State::Initial,
-        State::Ready,
-        State::Standby,
-        State::Finished,
-    ] {
-        let mut sim = Sim::new(3, |_| {});
-        sim.set_state(state);
-        sim.whistle(1, 0.9);
+        assert!(sim.all_in(GameState::Set));
+        let t_whistle = sim.now - 200 * MS;
         sim.whistle(2, 0.9);
-        sim.run_for(500 * MS);
-        assert_eq!(sim.state_of(3) as u8, state.code(), "{state:?}");
-        assert!(sim.sent.is_empty(), "nothing worth announcing in {state:?}");
+        sim.run_for(100 * MS);
+        assert!(sim.all_in(GameState::Set), "one robot is not enough");
+        sim.whistle(4, 0.8);
+        sim.run_for(300 * MS);
+        assert!(sim.all_in(GameState::Playing));
+        let d = sim.decision_of(1);
+        assert_eq!(source(&d), DecisionSource::Teammates);
+        assert_eq!(source(&sim.decision_of(2)), DecisionSource::OwnSignal);
+        assert_eq!(d.gc_state, GameState::Set as u8);
+        assert_eq!(d.supporters_mask, 0b01010);
+        assert_eq!(d.since_ns, t_whistle);
+        let hidden_ns = league.kick_off_hidden_ms() * MS;
+        assert_eq!(d.expected_gc_confirmation_ns, t_whistle + hidden_ns);
+        // Dedup: two announcements (plus their repeat copies) are enough; nobody else spoke.
+        let speakers: std::collections::BTreeSet<u8> = sim.sent.iter().map(|(p, _)| *p).collect();
+        assert_eq!(speakers, [2, 4].into());
+        let copies = usize::from(config(league).budget.copies);
+        assert_eq!(sim.sent.len(), 2 * copies);
+        // The GameController confirms (SPL 15 s, HSL 10 s later): the decision now comes from it.
+        sim.run_for(hidden_ns);
+        sim.set_state(State::Playing);
+        assert!(sim.all_in(GameState::Playing));
+        assert_eq!(source(&sim.decision_of(1)), DecisionSource::GameController);
     }
 }
 
-#[test]
-fn a_motion_in_set_penalty_rolls_back_a_whistle_triggered_playing() {
-    let mut sim = Sim::new(5, |_| {});
-    sim.set_state(State::Set);
-    sim.whistle(1, 0.9);
-    sim.whistle(2, 0.9);
-    sim.run_for(300 * MS);
-    assert!(sim.all_in(GameState::Playing));
-    sim.penalise(3, Penalty::IllegalMotionInSet);
-    sim.run_for(S);
-    assert!(sim.all_in(GameState::Set));
-    assert_eq!(source(&sim.decision_of(1)), DecisionSource::RolledBack);
-    // The real whistle comes later and still counts.
-    sim.run_for(2 * S);
-    sim.whistle(4, 0.9);
-    sim.whistle(5, 0.9);
-    sim.run_for(300 * MS);
-    assert_eq!(sim.state_of(1), GameState::Playing);
+in_both_leagues! {
+    fn the_team_acts_on_whistle_onsets_and_the_whole_whistle_events_change_nothing(league) {
+        // The referee blows for 0.8 s; two robots announce the onset 40 ms in, and (`wholes`) the
+        // whole whistle when it ends.
+        let run = |wholes: bool| {
+            let mut sim = Sim::new_in(league, 5, |_| {});
+            sim.set_state(State::Set);
+            let start = sim.now;
+            sim.run_for(40 * MS);
+            sim.whistle_part(2, start, WhistleEvent::ONSET);
+            sim.whistle_part(4, start + MS, WhistleEvent::ONSET);
+            sim.run_for(100 * MS);
+            assert!(
+                sim.all_in(GameState::Playing),
+                "the team moves while the whistle is still going"
+            );
+            assert_eq!(
+                sim.decision_of(1).since_ns,
+                start,
+                "the decision dates from the whistle's start"
+            );
+            sim.run_for(660 * MS);
+            if wholes {
+                sim.whistle_part(2, start, WhistleEvent::WHOLE);
+                sim.whistle_part(4, start + MS, WhistleEvent::WHOLE);
+            }
+            sim.run_for(3 * S);
+            // Not a second (goal) whistle in PLAYING.
+            assert!(sim.all_in(GameState::Playing));
+            sim.sent.len()
+        };
+        assert_eq!(
+            run(true),
+            run(false),
+            "the whole whistles are not announced to the team again"
+        );
+        // A whole event without an onset before it (the onset lost) still counts.
+        let mut sim = Sim::new_in(league, 5, |_| {});
+        sim.set_state(State::Set);
+        let start = sim.now;
+        sim.run_for(500 * MS);
+        sim.whistle_part(1, start, WhistleEvent::WHOLE);
+        sim.whistle_part(3, start, WhistleEvent::WHOLE);
+        sim.run_for(100 * MS);
+        assert!(sim.all_in(GameState::Playing));
+    }
 }
 
-#[test]
-fn an_unconfirmed_whistle_is_withdrawn_after_the_gamecontroller_delay() {
-    let mut sim = Sim::new(3, |_| {});
-    sim.set_state(State::Set);
-    sim.whistle(1, 0.9);
-    sim.whistle(2, 0.9);
-    sim.run_for(300 * MS);
-    assert!(sim.all_in(GameState::Playing));
-    sim.run_for(14 * S);
-    assert!(sim.all_in(GameState::Playing));
-    sim.run_for(7 * S); // 15 s delay + 5 s grace passed, GameController still says SET
-    assert!(sim.all_in(GameState::Set));
-    assert_eq!(source(&sim.decision_of(3)), DecisionSource::RolledBack);
+in_both_leagues! {
+    fn a_single_robots_false_whistle_does_not_move_the_team(league) {
+        let mut sim = Sim::new_in(league, 5, |_| {});
+        sim.set_state(State::Set);
+        sim.whistle(3, 0.99);
+        sim.run_for(3 * S);
+        assert!(sim.all_in(GameState::Set));
+        // A second robot far outside the 1 s window does not pair with it either.
+        sim.whistle(1, 0.99);
+        sim.run_for(S);
+        assert!(sim.all_in(GameState::Set));
+    }
+}
+
+in_both_leagues! {
+    fn weighted_whistle_vote_needs_enough_confidence_and_channels(league) {
+        let mut sim = Sim::new_in(league, 5, |c| {
+            c.whistle.mode = WhistleMode::Weighted;
+            c.whistle.min_weight = 1.5;
+        });
+        sim.set_state(State::Set);
+        sim.whistle(1, 0.7);
+        sim.whistle(2, 0.7);
+        sim.run_for(300 * MS);
+        assert!(sim.all_in(GameState::Set), "1.4 < 1.5");
+        sim.whistle(3, 0.9);
+        sim.run_for(300 * MS);
+        assert!(sim.all_in(GameState::Playing));
+    }
+}
+
+in_both_leagues! {
+    fn whistles_are_ignored_outside_set_and_playing(league) {
+        for state in State::all_in(league).filter(|s| !matches!(s, State::Set | State::Playing)) {
+            let mut sim = Sim::new_in(league, 3, |_| {});
+            sim.set_state(state);
+            sim.whistle(1, 0.9);
+            sim.whistle(2, 0.9);
+            sim.run_for(500 * MS);
+            assert_eq!(sim.state_of(3) as u8, state.code(), "{state:?}");
+            assert!(sim.sent.is_empty(), "nothing worth announcing in {state:?}");
+        }
+    }
+}
+
+in_both_leagues! {
+    fn a_motion_in_set_penalty_rolls_back_a_whistle_triggered_playing(league) {
+        let mut sim = Sim::new_in(league, 5, |_| {});
+        sim.set_state(State::Set);
+        sim.whistle(1, 0.9);
+        sim.whistle(2, 0.9);
+        sim.run_for(300 * MS);
+        assert!(sim.all_in(GameState::Playing));
+        sim.penalise(3, Penalty::IllegalMotionInSet);
+        sim.run_for(S);
+        assert!(sim.all_in(GameState::Set));
+        assert_eq!(source(&sim.decision_of(1)), DecisionSource::RolledBack);
+        // The real whistle comes later and still counts.
+        sim.run_for(2 * S);
+        sim.whistle(4, 0.9);
+        sim.whistle(5, 0.9);
+        sim.run_for(300 * MS);
+        assert_eq!(sim.state_of(1), GameState::Playing);
+    }
+}
+
+in_both_leagues! {
+    fn an_unconfirmed_whistle_is_withdrawn_after_the_gamecontroller_delay(league) {
+        let mut sim = Sim::new_in(league, 3, |_| {});
+        sim.set_state(State::Set);
+        sim.whistle(1, 0.9);
+        sim.whistle(2, 0.9);
+        sim.run_for(300 * MS);
+        assert!(sim.all_in(GameState::Playing));
+        let hidden_ns = league.kick_off_hidden_ms() * MS;
+        sim.run_for(hidden_ns - S);
+        assert!(sim.all_in(GameState::Playing));
+        sim.run_for(7 * S); // the delay + 5 s grace passed, GameController still says SET
+        assert!(sim.all_in(GameState::Set));
+        assert_eq!(source(&sim.decision_of(3)), DecisionSource::RolledBack);
+    }
 }
 
 #[test]
@@ -521,260 +561,274 @@ fn a_kick_in_gesture_reveals_the_hidden_kicking_team() {
     assert_eq!(team_comms::our_team_kicks(Gesture::KickInRight, 0.0), None);
 }
 
-#[test]
-fn the_budget_floor_is_never_crossed_and_no_message_exceeds_128_bytes() {
-    let mut sim = Sim::new(5, |c| c.budget.whistle_refractory_ms = 0);
-    sim.gc.teams[0].message_budget = 40;
-    sim.gc.secs_remaining = 0;
-    sim.gc.first_half = false;
-    sim.set_state(State::Set);
-    // Dozens of whistle bursts; the state is rolled back each time by a motion-in-set penalty.
-    for round in 0..30u8 {
-        sim.whistle(1 + round % 5, 0.9);
-        sim.whistle(1 + (round + 1) % 5, 0.9);
-        sim.run_for(400 * MS);
-        let p = 1 + round % 5;
-        sim.penalise(p, Penalty::IllegalMotionInSet);
-        sim.run_for(600 * MS);
-        sim.penalise(p, Penalty::None);
-        sim.run_for(600 * MS);
-    }
-    assert!(sim.sent.len() <= 40 - 12, "sent {}", sim.sent.len());
-    assert!(sim.gc.teams[0].message_budget >= 12 - 5);
-    for (_, bytes) in &sim.sent {
-        assert!(bytes.len() <= 128);
-        TeamMessage::parse(bytes).unwrap();
-    }
-}
-
-#[test]
-fn status_packets_go_out_at_one_per_second_and_are_valid() {
-    let mut sim = Sim::new(2, |_| {});
-    sim.run_for(10 * S);
-    let of_1 = sim.status.iter().filter(|(p, _)| *p == 1).count();
-    assert!((10..=11).contains(&of_1), "{of_1}");
-    let mut sim = Sim::new(1, |c| c.network.status_rate_hz = 2.0);
-    sim.run_for(10 * S);
-    let times: Vec<u64> = sim.status.iter().map(|(_, t)| *t).collect();
-    assert!(
-        times.windows(2).all(|w| w[1] - w[0] >= 500 * MS),
-        "never > 2/s"
-    );
-    let mut r = TeamComms::new(Config {
-        player_number: 3,
-        ..Config::default()
-    });
-    let out = r.process(
-        0,
-        Input::Control {
-            bytes: &ControlPacket::new_game(24, 5, 7).encode(),
-            from: GC,
-        },
-    );
-    let s = StatusPacket::parse(&out.status.unwrap()).unwrap();
-    assert_eq!((s.player_number, s.team_number, s.fallen), (3, 24, false));
-}
-
-#[test]
-fn other_teams_packets_and_own_echoes_are_dropped_and_counted() {
-    let mut r = TeamComms::new(Config::default());
-    let out = r.process(
-        0,
-        Input::Control {
-            bytes: &ControlPacket::new_game(3, 4, 5).encode(),
-            from: GC,
-        },
-    );
-    assert!(out.decision.is_none());
-    assert_eq!(r.stats.control_other_team, 1);
-    r.process(
-        1,
-        Input::Control {
-            bytes: b"garbage",
-            from: GC,
-        },
-    );
-    assert_eq!(r.stats.control_invalid, 1);
-    let mut m = TeamMessage::largest();
-    m.team_number = 24;
-    m.player_number = 1;
-    r.process(
-        2,
-        Input::Team {
-            bytes: &m.encode().unwrap(),
-            from: robot_ip(2),
-        },
-    );
-    assert_eq!(r.stats.team_own_echo, 1);
-    m.team_number = 7;
-    r.process(
-        3,
-        Input::Team {
-            bytes: &m.encode().unwrap(),
-            from: robot_ip(2),
-        },
-    );
-    assert_eq!(r.stats.team_other_team, 1);
-}
-
-#[test]
-fn the_team_agrees_despite_thirty_percent_loss() {
-    for seed in 1..=20u64 {
-        let mut sim = Sim::new(5, |_| {});
-        sim.rng = seed * 7919;
-        sim.loss_per_mille = 300;
-        sim.gc.state = State::Ready;
-        sim.run_for(2 * S);
+in_both_leagues! {
+    fn the_budget_floor_is_never_crossed_and_no_message_exceeds_the_size_limit(league) {
+        let mut sim = Sim::new_in(league, 5, |c| c.budget.whistle_refractory_ms = 0);
+        // 28 messages above the league's floor (SPL 12, HSL 120).
+        let floor = config(league).budget.floor;
+        sim.gc.teams[0].message_budget = floor + 28;
+        sim.gc.secs_remaining = 0;
+        sim.gc.first_half = false;
         sim.set_state(State::Set);
-        sim.whistle(1, 0.9);
-        sim.whistle(3, 0.9);
-        sim.whistle(4, 0.9);
-        sim.run_for(S);
-        let playing = (1..=5)
-            .filter(|&p| sim.state_of(p) == GameState::Playing)
-            .count();
-        if playing < 4 {
-            for r in &sim.robots {
-                eprintln!("{:?} {:?}", r.decision(), r.stats);
-            }
-            for (p, b) in &sim.sent {
-                eprintln!("sent by {p}: {:?}", TeamMessage::parse(b));
-            }
+        // Dozens of whistle bursts; the state is rolled back each time by a motion-in-set penalty.
+        for round in 0..30u8 {
+            sim.whistle(1 + round % 5, 0.9);
+            sim.whistle(1 + (round + 1) % 5, 0.9);
+            sim.run_for(400 * MS);
+            let p = 1 + round % 5;
+            sim.penalise(p, Penalty::IllegalMotionInSet);
+            sim.run_for(600 * MS);
+            sim.penalise(p, Penalty::None);
+            sim.run_for(600 * MS);
         }
-        assert!(playing >= 4, "seed {seed}: only {playing} of 5");
+        // Each robot counts only its own messages since the last packet, so together they may
+        // pass the floor by what they send within one packet interval: the floor is kept for
+        // that, and is never used up.
+        assert!((20..=28 + 5).contains(&sim.sent.len()), "sent {}", sim.sent.len());
+        assert!(sim.gc.teams[0].message_budget >= floor - 5);
+        for (_, bytes) in &sim.sent {
+            assert!(bytes.len() <= league.team_message_max_bytes());
+            TeamMessage::parse(bytes).unwrap();
+        }
     }
 }
 
-#[test]
-fn same_inputs_give_the_same_decisions() {
-    let run = || {
-        let mut sim = Sim::new(5, |_| {});
-        sim.loss_per_mille = 300;
+in_both_leagues! {
+    fn status_packets_go_out_at_one_per_second_and_are_valid(league) {
+        let mut sim = Sim::new_in(league, 2, |_| {});
+        sim.run_for(10 * S);
+        let of_1 = sim.status.iter().filter(|(p, _)| *p == 1).count();
+        assert!((10..=11).contains(&of_1), "{of_1}");
+        let mut sim = Sim::new_in(league, 1, |c| c.network.status_rate_hz = 2.0);
+        sim.run_for(10 * S);
+        let times: Vec<u64> = sim.status.iter().map(|(_, t)| *t).collect();
+        assert!(
+            times.windows(2).all(|w| w[1] - w[0] >= 500 * MS),
+            "never > 2/s"
+        );
+        let mut r = TeamComms::new(Config {
+            player_number: 3,
+            ..config(league)
+        });
+        let out = r.process(
+            0,
+            Input::Control {
+                bytes: &ControlPacket::new_game_in(league, 24, 5, 7).encode().unwrap(),
+                from: GC,
+            },
+        );
+        let s = StatusPacket::parse(&out.status.unwrap()).unwrap();
+        assert_eq!((s.player_number, s.team_number, s.fallen), (3, 24, false));
+    }
+}
+
+in_both_leagues! {
+    fn other_teams_packets_and_own_echoes_are_dropped_and_counted(league) {
+        let mut r = TeamComms::new(config(league));
+        let out = r.process(
+            0,
+            Input::Control {
+                bytes: &ControlPacket::new_game_in(league, 3, 4, 5).encode().unwrap(),
+                from: GC,
+            },
+        );
+        assert!(out.decision.is_none());
+        assert_eq!(r.stats.control_other_team, 1);
+        r.process(
+            1,
+            Input::Control {
+                bytes: b"garbage",
+                from: GC,
+            },
+        );
+        assert_eq!(r.stats.control_invalid, 1);
+        let mut m = TeamMessage::largest();
+        m.team_number = 24;
+        m.player_number = 1;
+        r.process(
+            2,
+            Input::Team {
+                bytes: &m.encode().unwrap(),
+                from: robot_ip(2),
+            },
+        );
+        assert_eq!(r.stats.team_own_echo, 1);
+        m.team_number = 7;
+        r.process(
+            3,
+            Input::Team {
+                bytes: &m.encode().unwrap(),
+                from: robot_ip(2),
+            },
+        );
+        assert_eq!(r.stats.team_other_team, 1);
+    }
+}
+
+in_both_leagues! {
+    fn the_team_agrees_despite_thirty_percent_loss(league) {
+        for seed in 1..=20u64 {
+            let mut sim = Sim::new_in(league, 5, |_| {});
+            sim.rng = seed * 7919;
+            sim.loss_per_mille = 300;
+            sim.gc.state = State::Ready;
+            sim.run_for(2 * S);
+            sim.set_state(State::Set);
+            sim.whistle(1, 0.9);
+            sim.whistle(3, 0.9);
+            sim.whistle(4, 0.9);
+            sim.run_for(S);
+            let playing = (1..=5)
+                .filter(|&p| sim.state_of(p) == GameState::Playing)
+                .count();
+            if playing < 4 {
+                for r in &sim.robots {
+                    eprintln!("{:?} {:?}", r.decision(), r.stats);
+                }
+                for (p, b) in &sim.sent {
+                    eprintln!("sent by {p}: {:?}", TeamMessage::parse(b));
+                }
+            }
+            assert!(playing >= 4, "seed {seed}: only {playing} of 5");
+        }
+    }
+}
+
+in_both_leagues! {
+    fn same_inputs_give_the_same_decisions(league) {
+        let run = || {
+            let mut sim = Sim::new_in(league, 5, |_| {});
+            sim.loss_per_mille = 300;
+            sim.set_state(State::Set);
+            sim.whistle(1, 0.9);
+            sim.whistle(2, 0.9);
+            sim.run_for(S);
+            (sim.decisions.clone(), sim.sent.clone())
+        };
+        assert_eq!(run(), run());
+    }
+}
+
+in_both_leagues! {
+    fn a_quick_confirmation_does_not_turn_the_kick_off_whistle_into_a_goal_whistle(league) {
+        let mut sim = Sim::new_in(league, 5, |_| {});
         sim.set_state(State::Set);
         sim.whistle(1, 0.9);
         sim.whistle(2, 0.9);
-        sim.run_for(S);
-        (sim.decisions.clone(), sim.sent.clone())
-    };
-    assert_eq!(run(), run());
-}
-
-#[test]
-fn a_quick_confirmation_does_not_turn_the_kick_off_whistle_into_a_goal_whistle() {
-    let mut sim = Sim::new(5, |_| {});
-    sim.set_state(State::Set);
-    sim.whistle(1, 0.9);
-    sim.whistle(2, 0.9);
-    sim.run_for(50 * MS);
-    // The GameController confirms before the repeat copies are out.
-    sim.gc.state = State::Playing;
-    sim.send_gc();
-    sim.run_for(2 * S);
-    assert!(sim.all_in(GameState::Playing));
-    assert_eq!(source(&sim.decision_of(3)), DecisionSource::GameController);
-}
-
-#[test]
-fn a_whistle_from_the_next_field_is_neither_announced_nor_counted() {
-    let mut sim = Sim::new(3, |_| {});
-    sim.set_state(State::Set);
-    // Robots 1 and 2 near our left side line, facing the opponent goal; the next field is to
-    // their left (+y). Both hear a whistle from the left, estimated 8 m away: beyond our side
-    // line (at most ~2 m along that bearing).
-    sim.pose(1, -1.0, 2.0, 0.0);
-    sim.pose(2, 2.0, 2.5, 0.0);
-    let sent_before = sim.sent.len();
-    sim.whistle_from(1, 95.0, 8.0);
-    sim.whistle_from(2, 85.0, 8.0);
-    sim.run_for(500 * MS);
-    assert!(
-        sim.all_in(GameState::Set),
-        "another field's whistle moved the team"
-    );
-    assert_eq!(sim.sent.len(), sent_before, "nothing announced");
-    for p in [1u8, 2] {
-        assert_eq!(sim.robots[usize::from(p - 1)].stats.whistles_not_ours, 1);
+        sim.run_for(50 * MS);
+        // The GameController confirms before the repeat copies are out.
+        sim.gc.state = State::Playing;
+        sim.send_gc();
+        sim.run_for(2 * S);
+        assert!(sim.all_in(GameState::Playing));
+        assert_eq!(source(&sim.decision_of(3)), DecisionSource::GameController);
     }
-    // Our referee, 1.5 m away on the same bearing: the team moves.
-    sim.run_for(600 * MS);
-    sim.whistle_from(1, 95.0, 1.5);
-    sim.whistle_from(2, 85.0, 1.2);
-    sim.run_for(500 * MS);
-    assert!(sim.all_in(GameState::Playing));
 }
 
-#[test]
-fn bearings_that_cross_off_the_field_cancel_the_agreement() {
-    let mut sim = Sim::new(3, |_| {});
-    sim.set_state(State::Set);
-    // Both robots mid-field; the whistle is at (0, 9): two fields over to the left. Without a
-    // distance estimate each bearing alone stays on our field; their crossing does not.
-    sim.pose(1, -2.0, 0.0, 0.0);
-    sim.pose(2, 2.0, 0.0, 0.0);
-    let toward = |x: f32, y: f32| (9.0f32 - y).atan2(0.0 - x).to_degrees();
-    sim.whistle_from(1, toward(-2.0, 0.0), 0.0);
-    sim.whistle_from(2, toward(2.0, 0.0), 0.0);
-    sim.run_for(500 * MS);
-    assert!(
-        sim.all_in(GameState::Set),
-        "crossing off the field moved the team"
-    );
-    // Every robot sees the crossing (the third one from the two announcements alone).
-    for r in &sim.robots {
-        assert_eq!(r.stats.whistles_not_ours, 1, "{:?}", r.stats);
+in_both_leagues! {
+    fn a_whistle_from_the_next_field_is_neither_announced_nor_counted(league) {
+        let mut sim = Sim::new_in(league, 3, |_| {});
+        sim.set_state(State::Set);
+        // Robots 1 and 2 near our left side line, facing the opponent goal; the next field is to
+        // their left (+y). Both hear a whistle from the left, estimated 8 m away: beyond our side
+        // line (at most ~2 m along that bearing).
+        sim.pose(1, -1.0, 2.0, 0.0);
+        sim.pose(2, 2.0, 2.5, 0.0);
+        let sent_before = sim.sent.len();
+        sim.whistle_from(1, 95.0, 8.0);
+        sim.whistle_from(2, 85.0, 8.0);
+        sim.run_for(500 * MS);
+        assert!(
+            sim.all_in(GameState::Set),
+            "another field's whistle moved the team"
+        );
+        assert_eq!(sim.sent.len(), sent_before, "nothing announced");
+        for p in [1u8, 2] {
+            assert_eq!(sim.robots[usize::from(p - 1)].stats.whistles_not_ours, 1);
+        }
+        // Our referee, 1.5 m away on the same bearing: the team moves.
+        sim.run_for(600 * MS);
+        sim.whistle_from(1, 95.0, 1.5);
+        sim.whistle_from(2, 85.0, 1.2);
+        sim.run_for(500 * MS);
+        assert!(sim.all_in(GameState::Playing));
     }
-    // The same robots hearing a referee at (1, 3.2) on our side line 1.5 s later: it crosses on
-    // our carpet. Neither the rejected whistle's repeat copies nor its announcement refractory
-    // hold it back.
-    sim.run_for(1500 * MS);
-    let toward = |x: f32, y: f32| (3.2f32 - y).atan2(1.0 - x).to_degrees();
-    sim.whistle_from(1, toward(-2.0, 0.0), 0.0);
-    sim.whistle_from(2, toward(2.0, 0.0), 0.0);
-    sim.run_for(500 * MS);
-    assert!(sim.all_in(GameState::Playing));
 }
 
-#[test]
-fn without_a_pose_only_an_implausible_distance_rejects_and_status_reports_the_pose() {
-    let mut sim = Sim::new(2, |_| {});
-    sim.set_state(State::Set);
-    sim.whistle_from(1, 90.0, 40.0);
-    sim.whistle_from(2, 90.0, 40.0);
-    sim.run_for(500 * MS);
-    assert!(sim.all_in(GameState::Set));
-    sim.run_for(600 * MS);
-    sim.whistle_from(1, 90.0, 8.0);
-    sim.whistle_from(2, 90.0, 8.0);
-    sim.run_for(500 * MS);
-    assert!(
-        sim.all_in(GameState::Playing),
-        "8 m is within our field's reach"
-    );
-    // The status packet carries the published pose.
-    let mut r = TeamComms::new(Config::default());
-    let _ = r.process(
-        0,
-        Input::Pose(RobotPose {
-            x_m: 1.25,
-            y_m: -2.0,
-            theta_rad: 0.5,
-            confidence: 0.9,
-            fallen: 1,
-            ball_age_s: -1.0,
-            ..RobotPose::default()
-        }),
-    );
-    let out = r.process(
-        MS,
-        Input::Control {
-            bytes: &ControlPacket::new_game(24, 5, 7).encode(),
-            from: GC,
-        },
-    );
-    let s = StatusPacket::parse(&out.status.unwrap()).unwrap();
-    assert_eq!(s.pose, [1250.0, -2000.0, 0.5]);
-    assert!(s.fallen);
-    assert_eq!(s.ball_age_s, -1.0);
+in_both_leagues! {
+    fn bearings_that_cross_off_the_field_cancel_the_agreement(league) {
+        let mut sim = Sim::new_in(league, 3, |_| {});
+        sim.set_state(State::Set);
+        // Both robots mid-field; the whistle is at (0, 9): two fields over to the left. Without a
+        // distance estimate each bearing alone stays on our field; their crossing does not.
+        sim.pose(1, -2.0, 0.0, 0.0);
+        sim.pose(2, 2.0, 0.0, 0.0);
+        let toward = |x: f32, y: f32| (9.0f32 - y).atan2(0.0 - x).to_degrees();
+        sim.whistle_from(1, toward(-2.0, 0.0), 0.0);
+        sim.whistle_from(2, toward(2.0, 0.0), 0.0);
+        sim.run_for(500 * MS);
+        assert!(
+            sim.all_in(GameState::Set),
+            "crossing off the field moved the team"
+        );
+        // Every robot sees the crossing (the third one from the two announcements alone).
+        for r in &sim.robots {
+            assert_eq!(r.stats.whistles_not_ours, 1, "{:?}", r.stats);
+        }
+        // The same robots hearing a referee at (1, 3.2) on our side line 1.5 s later: it crosses on
+        // our carpet. Neither the rejected whistle's repeat copies nor its announcement refractory
+        // hold it back.
+        sim.run_for(1500 * MS);
+        let toward = |x: f32, y: f32| (3.2f32 - y).atan2(1.0 - x).to_degrees();
+        sim.whistle_from(1, toward(-2.0, 0.0), 0.0);
+        sim.whistle_from(2, toward(2.0, 0.0), 0.0);
+        sim.run_for(500 * MS);
+        assert!(sim.all_in(GameState::Playing));
+    }
+}
+
+in_both_leagues! {
+    fn without_a_pose_only_an_implausible_distance_rejects_and_status_reports_the_pose(league) {
+        let mut sim = Sim::new_in(league, 2, |_| {});
+        sim.set_state(State::Set);
+        sim.whistle_from(1, 90.0, 40.0);
+        sim.whistle_from(2, 90.0, 40.0);
+        sim.run_for(500 * MS);
+        assert!(sim.all_in(GameState::Set));
+        sim.run_for(600 * MS);
+        sim.whistle_from(1, 90.0, 8.0);
+        sim.whistle_from(2, 90.0, 8.0);
+        sim.run_for(500 * MS);
+        assert!(
+            sim.all_in(GameState::Playing),
+            "8 m is within our field's reach"
+        );
+        // The status packet carries the published pose.
+        let mut r = TeamComms::new(config(league));
+        let _ = r.process(
+            0,
+            Input::Pose(RobotPose {
+                x_m: 1.25,
+                y_m: -2.0,
+                theta_rad: 0.5,
+                confidence: 0.9,
+                fallen: 1,
+                ball_age_s: -1.0,
+                ..RobotPose::default()
+            }),
+        );
+        let out = r.process(
+            MS,
+            Input::Control {
+                bytes: &ControlPacket::new_game_in(league, 24, 5, 7).encode().unwrap(),
+                from: GC,
+            },
+        );
+        let s = StatusPacket::parse(&out.status.unwrap()).unwrap();
+        assert_eq!(s.pose, [1250.0, -2000.0, 0.5]);
+        assert!(s.fallen);
+        assert_eq!(s.ball_age_s, -1.0);
+    }
 }
 
 // Trust: only our GameController and our teammates (their SPL addresses) move the team.
@@ -790,7 +844,7 @@ impl Sim {
 
     /// Delivers a control packet from `from` to every robot.
     fn control_from(&mut self, from: IpAddr, packet: &ControlPacket) {
-        let bytes = packet.encode();
+        let bytes = packet.encode().expect("the league's values");
         for i in 0..self.robots.len() {
             let out = self.robots[i].process(
                 self.now,
@@ -833,47 +887,49 @@ fn whistle_message(player: u8, counter: u16, offset_ms: i32) -> Vec<u8> {
         .unwrap()
 }
 
-#[test]
-fn a_spoofed_game_controller_on_another_host_changes_nothing() {
-    let mut sim = Sim::new(5, |_| {});
-    sim.set_state(State::Set);
-    let before: Vec<_> = (1..=5).map(|p| sim.decision_of(p)).collect();
-    let mut fake = sim.gc;
-    fake.state = State::Finished;
-    fake.teams[0].message_budget = 0;
-    for player in &mut fake.teams[0].players {
-        player.penalty = Penalty::PlayerPushing;
+in_both_leagues! {
+    fn a_spoofed_game_controller_on_another_host_changes_nothing(league) {
+        let mut sim = Sim::new_in(league, 5, |_| {});
+        sim.set_state(State::Set);
+        let before: Vec<_> = (1..=5).map(|p| sim.decision_of(p)).collect();
+        let mut fake = sim.gc;
+        fake.state = State::Finished;
+        fake.teams[0].message_budget = 0;
+        for player in &mut fake.teams[0].players {
+            player.penalty = Penalty::PlayerPushing;
+        }
+        for _ in 0..10 {
+            sim.control_from(IpAddr::V4(Ipv4Addr::new(10, 0, 0, 66)), &fake);
+            sim.run_for(100 * MS);
+        }
+        let after: Vec<_> = (1..=5).map(|p| sim.decision_of(p)).collect();
+        assert_eq!(before, after, "the spoofed packets moved a robot");
+        assert_eq!(sim.stats_sum(|s| s.control_foreign_sender), 50);
+        // Nobody was penalised by it: a whistle of two robots still moves the team, and the
+        // budget is the real GameController's.
+        assert!(sim.robots.iter().all(|r| r.budget_left() > Some(0)));
+        sim.whistle(2, 0.9);
+        sim.whistle(4, 0.9);
+        sim.run_for(300 * MS);
+        assert!(sim.all_in(GameState::Playing));
     }
-    for _ in 0..10 {
-        sim.control_from(IpAddr::V4(Ipv4Addr::new(10, 0, 0, 66)), &fake);
-        sim.run_for(100 * MS);
-    }
-    let after: Vec<_> = (1..=5).map(|p| sim.decision_of(p)).collect();
-    assert_eq!(before, after, "the spoofed packets moved a robot");
-    assert_eq!(sim.stats_sum(|s| s.control_foreign_sender), 50);
-    // Nobody was penalised by it: a whistle of two robots still moves the team, and the
-    // budget is the real GameController's.
-    assert!(sim.robots.iter().all(|r| r.budget_left() > Some(0)));
-    sim.whistle(2, 0.9);
-    sim.whistle(4, 0.9);
-    sim.run_for(300 * MS);
-    assert!(sim.all_in(GameState::Playing));
 }
 
-#[test]
-fn a_restarted_game_controller_on_a_new_host_is_followed_after_its_silence() {
-    let mut sim = Sim::new(3, |_| {});
-    sim.set_state(State::Ready);
-    let new_host = IpAddr::V4(Ipv4Addr::new(10, 0, 0, 2));
-    let mut packet = sim.gc;
-    packet.state = State::Set;
-    // While the pinned one still speaks, the new host is refused...
-    sim.control_from(new_host, &packet);
-    assert!(sim.all_in(GameState::Ready));
-    // ...after 5 s of its silence the new host is the GameController.
-    sim.now += 5_100 * MS;
-    sim.control_from(new_host, &packet);
-    assert!(sim.all_in(GameState::Set));
+in_both_leagues! {
+    fn a_restarted_game_controller_on_a_new_host_is_followed_after_its_silence(league) {
+        let mut sim = Sim::new_in(league, 3, |_| {});
+        sim.set_state(State::Ready);
+        let new_host = IpAddr::V4(Ipv4Addr::new(10, 0, 0, 2));
+        let mut packet = sim.gc;
+        packet.state = State::Set;
+        // While the pinned one still speaks, the new host is refused...
+        sim.control_from(new_host, &packet);
+        assert!(sim.all_in(GameState::Ready));
+        // ...after 5 s of its silence the new host is the GameController.
+        sim.now += 5_100 * MS;
+        sim.control_from(new_host, &packet);
+        assert!(sim.all_in(GameState::Set));
+    }
 }
 
 #[test]
@@ -901,79 +957,169 @@ fn a_teammate_number_from_a_foreign_address_moves_nobody() {
     assert_eq!(sim.state_of(5), GameState::Ready);
 }
 
-#[test]
-fn a_replayed_message_is_dropped() {
-    let mut sim = Sim::new(5, |_| {});
-    sim.set_state(State::Set);
-    let m = whistle_message(3, 7, 0);
-    sim.team_from(robot_ip(3), &m);
-    sim.team_from(robot_ip(3), &m);
-    sim.team_from(robot_ip(3), &m);
-    sim.run_for(300 * MS);
-    // Player 3 itself drops its own echo; the other four each drop two replays.
-    assert_eq!(sim.stats_sum(|s| s.team_replayed), 8);
-    assert!(
-        sim.all_in(GameState::Set),
-        "one robot's whistle, replayed, is still one"
-    );
-}
-
-#[test]
-fn signals_of_a_penalised_player_count_for_nothing() {
-    let mut sim = Sim::new(5, |_| {});
-    sim.penalise(3, Penalty::PlayerPushing);
-    sim.penalise(4, Penalty::PlayerPushing);
-    sim.set_state(State::Set);
-    for (p, c) in [(3, 1), (4, 1), (3, 2), (4, 2)] {
-        sim.team_from(robot_ip(p), &whistle_message(p, c, -100));
-    }
-    sim.run_for(300 * MS);
-    assert!(
-        sim.all_in(GameState::Set),
-        "penalised robots moved the team"
-    );
-    assert!(sim.stats_sum(|s| s.team_inactive_sender) >= 12);
-}
-
-#[test]
-fn a_message_from_the_future_is_dropped() {
-    let mut sim = Sim::new(5, |_| {});
-    sim.set_state(State::Set);
-    for (p, c) in [(2, 1), (3, 1)] {
-        sim.team_from(robot_ip(p), &whistle_message(p, c, 60_000));
-    }
-    sim.run_for(300 * MS);
-    assert!(sim.all_in(GameState::Set));
-    assert_eq!(sim.stats_sum(|s| s.team_future), 8);
-}
-
-#[test]
-fn a_flood_of_fake_teammates_leaves_the_budget_and_our_announcements_intact() {
-    let mut sim = Sim::new(5, |_| {});
-    sim.set_state(State::Set);
-    let budget_before = sim.robots[0].budget_left();
-    // Thousands of valid-looking messages: from foreign addresses, and from the teammates'
-    // own addresses but replayed.
-    let replay = whistle_message(2, 1, -20_000);
-    for c in 0..2_000u16 {
-        sim.team_from(
-            IpAddr::V4(Ipv4Addr::new(10, 0, TEAM, 200)),
-            &whistle_message(3, c, 0),
+in_both_leagues! {
+    fn a_replayed_message_is_dropped(league) {
+        let mut sim = Sim::new_in(league, 5, |_| {});
+        sim.set_state(State::Set);
+        let m = whistle_message(3, 7, 0);
+        sim.team_from(robot_ip(3), &m);
+        sim.team_from(robot_ip(3), &m);
+        sim.team_from(robot_ip(3), &m);
+        sim.run_for(300 * MS);
+        // Player 3 itself drops its own echo; the other four each drop two replays.
+        assert_eq!(sim.stats_sum(|s| s.team_replayed), 8);
+        assert!(
+            sim.all_in(GameState::Set),
+            "one robot's whistle, replayed, is still one"
         );
-        sim.team_from(robot_ip(2), &replay);
     }
-    assert_eq!(
-        sim.robots[0].budget_left(),
-        budget_before,
-        "the flood spent our budget"
-    );
-    let sent_before = sim.sent.len();
-    sim.whistle(1, 0.9);
+}
+
+in_both_leagues! {
+    fn signals_of_a_penalised_player_count_for_nothing(league) {
+        let mut sim = Sim::new_in(league, 5, |_| {});
+        sim.penalise(3, Penalty::PlayerPushing);
+        sim.penalise(4, Penalty::PlayerPushing);
+        sim.set_state(State::Set);
+        for (p, c) in [(3, 1), (4, 1), (3, 2), (4, 2)] {
+            sim.team_from(robot_ip(p), &whistle_message(p, c, -100));
+        }
+        sim.run_for(300 * MS);
+        assert!(
+            sim.all_in(GameState::Set),
+            "penalised robots moved the team"
+        );
+        assert!(sim.stats_sum(|s| s.team_inactive_sender) >= 12);
+    }
+}
+
+in_both_leagues! {
+    fn a_message_from_the_future_is_dropped(league) {
+        let mut sim = Sim::new_in(league, 5, |_| {});
+        sim.set_state(State::Set);
+        for (p, c) in [(2, 1), (3, 1)] {
+            sim.team_from(robot_ip(p), &whistle_message(p, c, 60_000));
+        }
+        sim.run_for(300 * MS);
+        assert!(sim.all_in(GameState::Set));
+        assert_eq!(sim.stats_sum(|s| s.team_future), 8);
+    }
+}
+
+in_both_leagues! {
+    fn a_flood_of_fake_teammates_leaves_the_budget_and_our_announcements_intact(league) {
+        let mut sim = Sim::new_in(league, 5, |_| {});
+        sim.set_state(State::Set);
+        let budget_before = sim.robots[0].budget_left();
+        // Thousands of valid-looking messages: from foreign addresses, and from the teammates'
+        // own addresses but replayed.
+        let replay = whistle_message(2, 1, -20_000);
+        for c in 0..2_000u16 {
+            sim.team_from(
+                IpAddr::V4(Ipv4Addr::new(10, 0, TEAM, 200)),
+                &whistle_message(3, c, 0),
+            );
+            sim.team_from(robot_ip(2), &replay);
+        }
+        assert_eq!(
+            sim.robots[0].budget_left(),
+            budget_before,
+            "the flood spent our budget"
+        );
+        let sent_before = sim.sent.len();
+        sim.whistle(1, 0.9);
+        sim.whistle(4, 0.9);
+        sim.run_for(400 * MS);
+        assert!(sim.all_in(GameState::Playing));
+        assert!(
+            sim.sent[sent_before..].iter().any(|(p, _)| *p == 1),
+            "player 1's announcement was refused"
+        );
+    }
+}
+
+// HSL 2026: what the league changes (team-comms `league.rs`).
+
+#[test]
+fn hsl_a_whistle_in_playing_is_not_a_goal_the_team_acts_on() {
+    // The HSL GameController sends a goal at once; a whistle in PLAYING is as often a stoppage.
+    let mut sim = Sim::new_in(League::Hsl2026, 5, |_| {});
+    sim.set_state(State::Playing);
+    sim.whistle(5, 0.9);
     sim.whistle(4, 0.9);
-    sim.run_for(400 * MS);
+    sim.run_for(2 * S);
     assert!(sim.all_in(GameState::Playing));
-    assert!(
-        sim.sent[sent_before..].iter().any(|(p, _)| *p == 1),
-        "player 1's announcement was refused"
-    );
+    assert!(sim.sent.is_empty(), "nothing worth announcing");
+    assert_eq!(sim.stats_sum(|s| s.signals_ignored), 2);
+}
+
+#[test]
+fn hsl_has_no_ready_gesture_and_a_kick_in_gesture_never_overrules_the_shown_kicking_team() {
+    let mut sim = Sim::new_in(League::Hsl2026, 3, |c| {
+        c.heading_rad = core::f32::consts::FRAC_PI_2
+    });
+    // INITIAL -> READY directly: the GameController sends READY at once.
+    sim.set_state(State::Initial);
+    sim.gesture(1, Gesture::Ready, 0.99);
+    sim.run_for(4 * S);
+    assert!(sim.all_in(GameState::Initial));
+    // A throw-in for the opponent, shown at once and with play stopped.
+    sim.set_state(State::Playing);
+    sim.gc.set_play = SetPlay::ThrowIn;
+    sim.gc.kicking_team = OPPONENT;
+    sim.gc.variant = refsense_spl::Variant::Hsl2026 {
+        division: refsense_spl::Division::Small,
+        stopped: true,
+    };
+    sim.run_for(600 * MS);
+    // "Right" at heading +90 degrees means our team kicks (see the SPL kick-in test).
+    sim.gesture(2, Gesture::KickInRight, 0.95);
+    sim.run_for(600 * MS);
+    for p in 1..=3 {
+        let d = sim.decision_of(p);
+        assert_eq!(d.kicking_team, OPPONENT, "player {p}");
+        assert_eq!(d.set_play, SetPlay::ThrowIn.code());
+        assert_eq!(d.stopped, 1, "play is stopped");
+        assert_eq!(source(&d), DecisionSource::GameController);
+    }
+    assert!(sim.sent.is_empty(), "no gesture announced");
+    assert_eq!(sim.stats_sum(|s| s.signals_ignored), 2);
+    // Play resumes: the decision says so.
+    sim.gc.variant = refsense_spl::Variant::Hsl2026 {
+        division: refsense_spl::Division::Small,
+        stopped: false,
+    };
+    sim.run_for(600 * MS);
+    assert_eq!(sim.decision_of(1).stopped, 0);
+}
+
+#[test]
+fn each_profile_refuses_the_other_leagues_control_packets() {
+    for (mine, other) in [
+        (League::Spl2025, League::Hsl2026),
+        (League::Hsl2026, League::Spl2025),
+    ] {
+        let mut r = TeamComms::new(config(mine));
+        let out = r.process(
+            0,
+            Input::Control {
+                bytes: &ControlPacket::new_game_in(other, 24, 5, 7)
+                    .encode()
+                    .unwrap(),
+                from: GC,
+            },
+        );
+        assert!(out.decision.is_none() && out.status.is_none(), "{mine}");
+        assert_eq!(r.stats.control_invalid, 1, "{mine}");
+        assert_eq!(r.budget_left(), None, "{mine}");
+        let out = r.process(
+            MS,
+            Input::Control {
+                bytes: &ControlPacket::new_game_in(mine, 24, 5, 7).encode().unwrap(),
+                from: GC,
+            },
+        );
+        assert!(out.decision.is_some(), "{mine}");
+        assert_eq!(r.budget_left(), Some(mine.message_budget()), "{mine}");
+    }
 }

@@ -1,6 +1,8 @@
 //! Five real `team-comms` processes on loopback (each robot on its own ports), a GameController
 //! emitter sending real-format control packets and counting team messages like the real one,
-//! whistles and gestures injected over loopback UDP, and 30 % receive loss in every robot.
+//! whistles and gestures injected over loopback UDP, and 30 % receive loss in every robot; once
+//! in each league's profile (SPL 2025: STANDBY and the ready gesture; HSL 2026: v19 packets, the
+//! 10 s hidden kick-off, goals sent at once, `stopped` set plays with the kicking team shown).
 //! Every child is killed when the test ends or fails; every wait has a hard deadline.
 
 use std::io::{BufRead, BufReader};
@@ -10,12 +12,20 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use refsense_spl::{ControlPacket, State, StatusPacket};
+use refsense_spl::{ControlPacket, League, SetPlay, State, StatusPacket, Variant};
 use serde_json::Value;
 
 const TEAM: u8 = 24;
 const ROBOTS: u8 = 5;
-const BUDGET: u16 = 40;
+
+/// Messages left late in the second half: twice the reserve (SPL 12 + 4/min, HSL 120 + 40/min:
+/// 20 and 200 with 2 minutes left), so the budget rules bind.
+fn budget(league: League) -> u16 {
+    match league {
+        League::Spl2025 => 40,
+        League::Hsl2026 => 400,
+    }
+}
 
 struct Robot {
     /// Stopped when the robot is dropped (also on a failing assertion).
@@ -53,7 +63,7 @@ struct Gc {
     lowest_budget: Mutex<i32>,
 }
 
-fn start_team(control_ports: &[u16], status_port: u16, monitor_port: u16) -> Team {
+fn start_team(league: League, control_ports: &[u16], status_port: u16, monitor_port: u16) -> Team {
     let dir = tempfile::tempdir().unwrap();
     let team_ports: Vec<u16> = (0..ROBOTS).map(|_| free_port()).collect();
     let mut destinations: Vec<String> = team_ports
@@ -66,7 +76,8 @@ fn start_team(control_ports: &[u16], status_port: u16, monitor_port: u16) -> Tea
         let player = i as u8 + 1;
         let inject = format!("127.0.0.1:{}", free_port());
         let config = format!(
-            "team_number = {TEAM}\nplayer_number = {player}\nplayers_per_team = {ROBOTS}\n\
+            "league = \"{league}\"\nteam_number = {TEAM}\nplayer_number = {player}\n\
+             players_per_team = {ROBOTS}\n\
              [network]\ncontrol_bind = \"127.0.0.1:{}\"\nstatus_port = {status_port}\n\
              status_rate_hz = 2.0\nteam_bind = \"127.0.0.1:{}\"\nteam_destinations = [{}]\n\
              [test]\nrx_drop_probability = 0.3\nrx_drop_seed = 7\ninject_bind = \"{inject}\"\n\
@@ -148,13 +159,16 @@ fn run_gc(gc: Arc<Gc>, socket: UdpSocket, monitor: UdpSocket, control_ports: Vec
             let bytes = {
                 let mut p = gc.packet.lock().unwrap();
                 p.packet_number = p.packet_number.wrapping_add(1);
-                p.encode()
+                p.encode().expect("the league's values")
             };
             for port in &control_ports {
                 let _ = socket.send_to(&bytes, ("127.0.0.1", *port));
             }
             // Another game's packet on the same port: must be ignored.
-            let other = ControlPacket::new_game(3, 4, 5).encode();
+            let league = gc.packet.lock().unwrap().league();
+            let other = ControlPacket::new_game_in(league, 3, 4, 5)
+                .encode()
+                .expect("a new game encodes");
             let _ = socket.send_to(&other, ("127.0.0.1", control_ports[0]));
             std::thread::sleep(Duration::from_millis(500));
         }
@@ -226,15 +240,37 @@ fn set_state(gc: &Gc, state: State) {
 }
 
 #[test]
-fn five_robots_agree_on_referee_signals_despite_loss_within_the_budget() {
+fn five_robots_agree_on_referee_signals_despite_loss_within_the_budget_spl_2025() {
+    simulate(League::Spl2025);
+}
+
+#[test]
+fn five_robots_agree_on_referee_signals_despite_loss_within_the_budget_hsl_2026() {
+    simulate(League::Hsl2026);
+}
+
+/// The latest decision of a robot.
+fn decision_of(robot: &Robot) -> Option<Value> {
+    robot
+        .events
+        .lock()
+        .unwrap()
+        .iter()
+        .rev()
+        .find(|e| e["event"] == "decision")
+        .cloned()
+}
+
+fn simulate(league: League) {
+    let budget = budget(league);
     let control_ports: Vec<u16> = (0..ROBOTS).map(|_| free_port()).collect();
     let gc_socket = UdpSocket::bind("127.0.0.1:0").unwrap();
     let status_port = gc_socket.local_addr().unwrap().port();
     let monitor = UdpSocket::bind("127.0.0.1:0").unwrap();
     let monitor_port = monitor.local_addr().unwrap().port();
-    let mut packet = ControlPacket::new_game(TEAM, 5, ROBOTS);
-    packet.teams[0].message_budget = BUDGET;
-    // Late in the second half: the reserve (12 + 4/min) is 20 of the 40 messages left.
+    let mut packet = ControlPacket::new_game_in(league, TEAM, 5, ROBOTS);
+    packet.teams[0].message_budget = budget;
+    // Late in the second half: the reserve is half of the messages left.
     packet.first_half = false;
     packet.secs_remaining = 120;
     packet.state = State::Ready;
@@ -244,9 +280,9 @@ fn five_robots_agree_on_referee_signals_despite_loss_within_the_budget() {
         team_messages: Mutex::new(Vec::new()),
         status: Mutex::new(Vec::new()),
         invalid_status: Mutex::new(0),
-        lowest_budget: Mutex::new(i32::from(BUDGET)),
+        lowest_budget: Mutex::new(i32::from(budget)),
     });
-    let team = start_team(&control_ports, status_port, monitor_port);
+    let team = start_team(league, &control_ports, status_port, monitor_port);
     let started = Instant::now();
     run_gc(gc.clone(), gc_socket, monitor, control_ports);
     let r = &team.robots;
@@ -292,8 +328,7 @@ fn five_robots_agree_on_referee_signals_despite_loss_within_the_budget() {
         assert!(d["expected_gc_confirmation_ns"].as_u64().unwrap() > 0);
     }
 
-    // The GameController confirms; then a ready gesture in STANDBY (after a goal the flow is
-    // READY again, but STANDBY is where the ready gesture lives).
+    // The GameController confirms (SPL 15 s, HSL 10 s after the whistle; sooner here).
     set_state(&gc, State::Playing);
     assert_waited!(
         r,
@@ -311,7 +346,126 @@ fn five_robots_agree_on_referee_signals_despite_loss_within_the_budget() {
             })
         }
     );
-    set_state(&gc, State::Standby);
+    match league {
+        League::Spl2025 => ready_gesture_in_standby(&gc, r),
+        League::Hsl2026 => hsl_whistles_and_set_plays(&gc, r),
+    }
+
+    for x in r {
+        sigterm(x);
+    }
+    let elapsed = started.elapsed();
+    let mut team = team;
+    for (i, x) in team.robots.iter_mut().enumerate() {
+        let end = Instant::now() + Duration::from_secs(5);
+        loop {
+            if let Some(status) = x.proc.child.try_wait().unwrap() {
+                assert!(status.success(), "robot {} exited with {status}", i + 1);
+                // Its last lines (the final stats) are read once the reader sees the pipe close.
+                if let Some(reader) = x.reader.take() {
+                    reader.join().expect("stdout reader");
+                }
+                break;
+            }
+            assert!(Instant::now() < end, "robot {} did not stop", i + 1);
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    gc.stop.store(true, Ordering::Relaxed);
+
+    let max_bytes = league.team_message_max_bytes();
+    let sizes = gc.team_messages.lock().unwrap().clone();
+    assert!(!sizes.is_empty());
+    assert!(sizes.iter().all(|&n| n <= max_bytes), "{sizes:?}");
+    let lowest = *gc.lowest_budget.lock().unwrap();
+    assert!(lowest >= 0, "budget exceeded: {lowest}");
+    assert!(
+        sizes.len() <= usize::from(budget),
+        "{} messages for a budget of {budget}",
+        sizes.len()
+    );
+    // Robots' own view: every message they sent was valid and within budget.
+    for x in &team.robots {
+        let events = x.events.lock().unwrap();
+        for e in events.iter().filter(|e| e["event"] == "team_sent") {
+            assert!(e["bytes"].as_u64().unwrap() as usize <= max_bytes);
+        }
+        assert!(
+            events.iter().any(|e| e["event"] == "stats"),
+            "final stats line"
+        );
+    }
+    // Status packets: valid, at most 2 per second per robot, and flowing.
+    assert_eq!(*gc.invalid_status.lock().unwrap(), 0);
+    let status = gc.status.lock().unwrap();
+    for p in 1..=ROBOTS {
+        let times: Vec<Instant> = status.iter().filter(|s| s.0 == p).map(|s| s.1).collect();
+        assert!(
+            times.len() >= 3,
+            "player {p}: {} status packets",
+            times.len()
+        );
+        assert!(
+            times.len() as f64 <= 2.0 * elapsed.as_secs_f64() + 1.0,
+            "player {p} sent status too often"
+        );
+    }
+    // Another team's control packets were dropped and counted by robot 1.
+    let events = team.robots[0].events.lock().unwrap();
+    let stats = events.iter().find(|e| e["event"] == "stats").unwrap();
+    assert!(stats["stats"]["control_other_team"].as_u64().unwrap() > 0);
+}
+
+/// HSL: a whistle in PLAYING is not a goal the team acts on (the GameController sends goals
+/// at once); a throw-in stops play and shows the kicking team, which the decision carries,
+/// and a kick-in gesture does not overrule it.
+fn hsl_whistles_and_set_plays(gc: &Gc, r: &[Robot]) {
+    for i in [0, 1, 3, 4] {
+        inject(&r[i], r#"{"whistle":{"confidence":0.9}}"#);
+    }
+    std::thread::sleep(Duration::from_secs(2));
+    for (i, x) in r.iter().enumerate() {
+        assert_eq!(
+            state_of(x).as_deref(),
+            Some("PLAYING"),
+            "robot {} moved",
+            i + 1
+        );
+    }
+    {
+        let mut p = gc.packet.lock().unwrap();
+        p.set_play = SetPlay::ThrowIn;
+        p.kicking_team = 5;
+        p.variant = Variant::Hsl2026 {
+            division: refsense_spl::Division::Small,
+            stopped: true,
+        };
+    }
+    let throw_in = |x: &Robot| {
+        decision_of(x).is_some_and(|d| {
+            d["stopped"] == true
+                && d["set_play"] == u64::from(SetPlay::ThrowIn.code())
+                && d["kicking_team"] == 5
+        })
+    };
+    assert_waited!(r, "the stopped throw-in", Duration::from_secs(10), || {
+        r.iter().all(throw_in)
+    });
+    inject(
+        &r[1],
+        r#"{"gesture":{"kind":"kick_in_left","probability":0.95}}"#,
+    );
+    inject(&r[1], r#"{"gesture":{"kind":"ready","probability":0.95}}"#);
+    std::thread::sleep(Duration::from_secs(1));
+    for (i, x) in r.iter().enumerate() {
+        assert!(throw_in(x), "robot {}: {:?}", i + 1, decision_of(x));
+    }
+}
+
+/// SPL: a ready gesture in STANDBY (after a goal the flow is READY again, but STANDBY is where
+/// the ready gesture lives) moves the team, the first mover first.
+fn ready_gesture_in_standby(gc: &Gc, r: &[Robot]) {
+    set_state(gc, State::Standby);
     assert_waited!(r, "STANDBY", Duration::from_secs(10), || {
         r.iter().all(|x| state_of(x).as_deref() == Some("STANDBY"))
     });
@@ -347,67 +501,4 @@ fn five_robots_agree_on_referee_signals_despite_loss_within_the_budget() {
             }
         }
     }
-
-    for x in r {
-        sigterm(x);
-    }
-    let elapsed = started.elapsed();
-    let mut team = team;
-    for (i, x) in team.robots.iter_mut().enumerate() {
-        let end = Instant::now() + Duration::from_secs(5);
-        loop {
-            if let Some(status) = x.proc.child.try_wait().unwrap() {
-                assert!(status.success(), "robot {} exited with {status}", i + 1);
-                // Its last lines (the final stats) are read once the reader sees the pipe close.
-                if let Some(reader) = x.reader.take() {
-                    reader.join().expect("stdout reader");
-                }
-                break;
-            }
-            assert!(Instant::now() < end, "robot {} did not stop", i + 1);
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-    gc.stop.store(true, Ordering::Relaxed);
-
-    let sizes = gc.team_messages.lock().unwrap().clone();
-    assert!(!sizes.is_empty());
-    assert!(sizes.iter().all(|&n| n <= 128), "{sizes:?}");
-    let lowest = *gc.lowest_budget.lock().unwrap();
-    assert!(lowest >= 0, "budget exceeded: {lowest}");
-    assert!(
-        sizes.len() <= usize::from(BUDGET),
-        "{} messages for a budget of {BUDGET}",
-        sizes.len()
-    );
-    // Robots' own view: every message they sent was valid and within budget.
-    for x in &team.robots {
-        let events = x.events.lock().unwrap();
-        for e in events.iter().filter(|e| e["event"] == "team_sent") {
-            assert!(e["bytes"].as_u64().unwrap() <= 128);
-        }
-        assert!(
-            events.iter().any(|e| e["event"] == "stats"),
-            "final stats line"
-        );
-    }
-    // Status packets: valid, at most 2 per second per robot, and flowing.
-    assert_eq!(*gc.invalid_status.lock().unwrap(), 0);
-    let status = gc.status.lock().unwrap();
-    for p in 1..=ROBOTS {
-        let times: Vec<Instant> = status.iter().filter(|s| s.0 == p).map(|s| s.1).collect();
-        assert!(
-            times.len() >= 3,
-            "player {p}: {} status packets",
-            times.len()
-        );
-        assert!(
-            times.len() as f64 <= 2.0 * elapsed.as_secs_f64() + 1.0,
-            "player {p} sent status too often"
-        );
-    }
-    // Another team's control packets were dropped and counted by robot 1.
-    let events = team.robots[0].events.lock().unwrap();
-    let stats = events.iter().find(|e| e["event"] == "stats").unwrap();
-    assert!(stats["stats"]["control_other_team"].as_u64().unwrap() > 0);
 }

@@ -26,12 +26,15 @@ pub const TARGETS: &[(&str, Check)] = &[
     ("team_comms", |d, _| team_comms(d)),
 ];
 
-/// Control packet parser: never panics; what it accepts re-encodes to the same bytes.
+/// Control packet parser, in each league's layout: never panics; what it accepts re-encodes to
+/// the same bytes.
 pub fn control(data: &[u8]) {
-    use refsense_spl::{CONTROL_VERSION, parse_control, parse_control_any};
-    let _ = parse_control(data, CONTROL_VERSION);
-    if let Ok(p) = parse_control_any(data, CONTROL_VERSION) {
-        assert_eq!(&p.encode()[..], data);
+    use refsense_spl::{League, parse_control, parse_control_any};
+    for &league in League::ALL {
+        let _ = parse_control(data, league);
+        if let Ok(p) = parse_control_any(data, league) {
+            assert_eq!(p.encode().as_deref(), Ok(data));
+        }
     }
 }
 

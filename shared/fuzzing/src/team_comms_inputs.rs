@@ -1,15 +1,15 @@
 //! The team-comms state machine on a byte-driven sequence of inputs: each step reads an op byte
 //! and a time step, then the op's own bytes (a raw or a well-formed GameController packet or
 //! teammate message, an own whistle, gesture or pose, a tick, a long silence), and feeds
-//! `TeamComms::process(now, input)` as the service loop does. Never a panic (overflow checks
-//! on in the corpus test's debug build); what comes out is well formed.
+//! `TeamComms::process(now, input)` as the service loop does, in each league's profile. Never a
+//! panic (overflow checks on in the corpus test's debug build); what comes out is well formed.
 
 use std::net::{IpAddr, Ipv4Addr};
 
 use refsense_msgs::{GameState, GestureEvent, RobotPose, WhistleEvent};
 use refsense_spl::{
-    ControlPacket, GestureAnnouncement, GestureKind, Penalty, SetPlay, State, StatusPacket,
-    TEAM_MESSAGE_MAX_BYTES, TeamMessage, TimeReference, WhistleAnnouncement, WhistleSource,
+    ControlPacket, GestureAnnouncement, GestureKind, League, Penalty, SetPlay, State, StatusPacket,
+    TeamMessage, TimeReference, WhistleAnnouncement, WhistleSource,
 };
 use team_comms::{Config, Input, TeamComms};
 
@@ -65,15 +65,28 @@ fn sender(b: &mut Bytes, team: u8) -> IpAddr {
     }
 }
 
-/// Runs one input sequence through a `TeamComms` with the default config (team 24, player 1).
+/// Runs one input sequence through a `TeamComms` with the default config (team 24, player 1)
+/// of each league.
 pub fn team_comms(data: &[u8]) {
-    let config = Config::default();
+    for &league in League::ALL {
+        team_comms_in(league, data);
+    }
+}
+
+fn team_comms_in(league: League, data: &[u8]) {
+    let config = Config::from_toml_with("", Some(league)).expect("the league's defaults");
     let (team, me) = (config.team_number, config.player_number);
+    let max_bytes = league.team_message_max_bytes();
+    let (states, set_plays, penalties): (Vec<State>, Vec<SetPlay>, Vec<Penalty>) = (
+        State::all_in(league).collect(),
+        SetPlay::all_in(league).collect(),
+        Penalty::all_in(league).collect(),
+    );
     let mut tc = TeamComms::new(config);
     let mut b = Bytes(data);
     // CLOCK_MONOTONIC of a robot up for a while: whistles may start before it.
     let mut now: u64 = 3_600_000 * MS;
-    let mut gc = ControlPacket::new_game(team, team.wrapping_add(1), 7);
+    let mut gc = ControlPacket::new_game_in(league, team, team.wrapping_add(1), 7);
     let mut messages_out = 0u64;
     while let Some(op) = b.u8() {
         now += u64::from(b.byte()) * 10 * MS;
@@ -97,17 +110,17 @@ pub fn team_comms(data: &[u8]) {
             }
             2 => {
                 gc.packet_number = gc.packet_number.wrapping_add(1);
-                gc.state = b.pick(State::ALL);
-                gc.set_play = b.pick(SetPlay::ALL);
+                gc.state = b.pick(&states);
+                gc.set_play = b.pick(&set_plays);
                 gc.kicking_team = b.pick(&[team, team.wrapping_add(1), 255]);
                 gc.secs_remaining = b.i16();
                 gc.first_half = b.byte() & 1 == 1;
                 let t = &mut gc.teams[usize::from(b.byte() & 1)];
                 t.message_budget = b.u16();
                 let p = &mut t.players[usize::from(b.byte()) % t.players.len()];
-                p.penalty = b.pick(Penalty::ALL);
+                p.penalty = b.pick(&penalties);
                 p.secs_till_unpenalised = b.byte();
-                encoded = gc.encode().to_vec();
+                encoded = gc.encode().expect("values of the league encode");
                 Input::Control {
                     bytes: &encoded,
                     from: sender(&mut b, team),
@@ -169,7 +182,7 @@ pub fn team_comms(data: &[u8]) {
         };
         let out = tc.process(now, input);
         for m in &out.team_messages {
-            assert!(m.len() <= TEAM_MESSAGE_MAX_BYTES, "{} bytes", m.len());
+            assert!(m.len() <= max_bytes, "{} bytes", m.len());
             let parsed = TeamMessage::parse(m).expect("what we send parses");
             assert_eq!((parsed.team_number, parsed.player_number), (team, me));
         }

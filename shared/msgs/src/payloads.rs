@@ -498,14 +498,18 @@ pub struct GameStateDecision {
     pub state: u8,
     /// [`GameState`] code the GameController last said.
     pub gc_state: u8,
-    /// Set play code (control packet v18), 0 = none.
+    /// Set play, refsense's code (`refsense_spl::SetPlay::code`: the SPL v18 codes 0-5, and
+    /// 6 direct free kick, 7 indirect free kick, 8 throw-in for the HSL's), 0 = none.
     pub set_play: u8,
     /// Team number that kicks, 255 = unknown/hidden.
     pub kicking_team: u8,
     /// [`DecisionSource`] code.
     pub source: u8,
+    /// 1 = play is stopped (HSL: a set play not yet resumed, every timer frozen): the robot
+    /// must not play the ball. Always 0 in the SPL.
+    pub stopped: u8,
+    pub _reserved: [u8; 2],
     /// Robots (bit = player number - 1) whose signals support the decision.
-    pub _reserved: [u8; 3],
     pub supporters_mask: u32,
 }
 
@@ -539,6 +543,7 @@ impl GameStateDecision {
             "expected_gc_confirmation_ns": self.expected_gc_confirmation_ns,
             "confidence": self.confidence,
             "set_play": self.set_play,
+            "stopped": self.stopped != 0,
             "kicking_team": self.kicking_team,
             "supporters_mask": self.supporters_mask,
         })

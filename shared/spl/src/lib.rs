@@ -1,5 +1,7 @@
-//! Wire formats of the RoboCup SPL: the GameController's control packet (`RGme` v18), the
-//! robot's status packet (`RGrt` v4) and refsense's own team message (at most 128 bytes).
+//! Wire formats of the RoboCup SPL and Humanoid Soccer League: the GameController's control
+//! packet (`RGme`, SPL v18 and HSL v19: [`League`] says which, and what else differs), the
+//! robot's status packet (`RGrt` v4, both leagues) and refsense's own team message (within the
+//! league's limit: 128 bytes SPL, 512 bytes HSL).
 //!
 //! Every parser validates header, version, length and field ranges, returns a typed error and
 //! never panics on any input (property-tested on arbitrary bytes and fuzzed in `fuzz/`).
@@ -7,14 +9,17 @@
 
 mod control;
 pub mod field;
+mod league;
 mod status;
 mod team;
 
 pub use control::{
     CONTROL_HEADER, CONTROL_PACKET_SIZE, CONTROL_VERSION, CompetitionPhase, CompetitionType,
-    ControlError, ControlKind, ControlPacket, GamePhase, KICKING_TEAM_NONE, MONITOR_HEADER,
-    Penalty, PlayerInfo, SetPlay, State, TeamColour, TeamInfo, parse_control, parse_control_any,
+    ControlError, ControlKind, ControlPacket, Division, GamePhase, KICKING_TEAM_NONE,
+    MONITOR_HEADER, Penalty, PlayerInfo, SetPlay, State, TeamColour, TeamInfo, Variant,
+    control_league, parse_control, parse_control_any,
 };
+pub use league::League;
 pub use status::{STATUS_HEADER, STATUS_PACKET_SIZE, STATUS_VERSION, StatusError, StatusPacket};
 pub use team::{
     GestureAnnouncement, GestureKind, RobotStatus, TEAM_MESSAGE_MAGIC, TEAM_MESSAGE_VERSION,
@@ -30,7 +35,8 @@ pub const CONTROL_PORT: u16 = 3838;
 pub const STATUS_PORT: u16 = 3939;
 /// Team messages go to `TEAM_PORT_BASE + team number` (broadcast only).
 pub const TEAM_PORT_BASE: u16 = 10000;
-/// Larger team messages score the team 0 goals.
+/// The SPL's limit (`League::Spl2025.team_message_max_bytes()`): larger team messages score
+/// the team 0 goals.
 pub const TEAM_MESSAGE_MAX_BYTES: usize = 128;
 
 /// The UDP port of a team's messages.

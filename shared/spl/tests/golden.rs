@@ -4,55 +4,16 @@
 //! it skipped and passes.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use refsense_spl::{
-    CONTROL_VERSION, ControlError, ControlKind, StatusPacket, parse_control, parse_control_any,
+    ControlError, ControlKind, League, StatusPacket, parse_control, parse_control_any,
 };
 
-const GOLDEN: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/../../../shared/data/gamecontroller/golden"
-);
+const SPL: League = League::Spl2025;
 
-fn golden_dir() -> Option<PathBuf> {
-    let dir = Path::new(GOLDEN);
-    if dir.join("MANIFEST.txt").is_file() {
-        Some(dir.to_path_buf())
-    } else {
-        eprintln!("SKIPPED: ../shared/data/gamecontroller/golden not found (looked in {GOLDEN})");
-        None
-    }
-}
-
-/// The value after `key=` (spaces after `=` allowed): a word, or a `[...]` list.
-fn value<'a>(text: &'a str, key: &str) -> &'a str {
-    let start = text
-        .find(&format!("{key}="))
-        .unwrap_or_else(|| panic!("manifest entry lacks {key}: {text}"))
-        + key.len()
-        + 1;
-    let rest = text[start..].trim_start();
-    if rest.starts_with('[') {
-        &rest[..=rest.find(']').expect("unterminated list in manifest")]
-    } else {
-        rest.split_whitespace().next().unwrap_or("")
-    }
-}
-
-fn list(text: &str) -> Vec<f64> {
-    text.trim_matches(['[', ']'])
-        .split(',')
-        .map(|v| v.trim().parse().expect("number in manifest list"))
-        .collect()
-}
-
-fn num<T: std::str::FromStr>(text: &str, key: &str) -> T
-where
-    T::Err: std::fmt::Debug,
-{
-    value(text, key).parse().expect("number in manifest")
-}
+mod common;
+use common::{golden_dir, list, num, value};
 
 struct Expected {
     players: String,
@@ -83,8 +44,8 @@ fn manifest(dir: &Path) -> (BTreeMap<String, Expected>, String) {
 }
 
 fn check_players_packet(name: &str, bytes: &[u8], expected: &str) {
-    let p = parse_control(bytes, CONTROL_VERSION)
-        .unwrap_or_else(|e| panic!("{name}.players.bin rejected: {e}"));
+    let p =
+        parse_control(bytes, SPL).unwrap_or_else(|e| panic!("{name}.players.bin rejected: {e}"));
     let ctx = format!("{name}.players.bin vs manifest `{expected}`");
     assert_eq!(p.kind, ControlKind::Robots, "{ctx}");
     assert_eq!(
@@ -116,12 +77,12 @@ fn check_monitor_packet(name: &str, bytes: &[u8], expected: &str) {
     let ctx = format!("{name}.monitor.bin vs manifest `{expected}`");
     // Robots must not act on the true-state view...
     assert_eq!(
-        parse_control(bytes, CONTROL_VERSION),
+        parse_control(bytes, SPL),
         Err(ControlError::MonitorPacket),
         "{ctx}"
     );
     // ...but tools can read it.
-    let p = parse_control_any(bytes, CONTROL_VERSION)
+    let p = parse_control_any(bytes, SPL)
         .unwrap_or_else(|e| panic!("{name}.monitor.bin rejected: {e}"));
     assert_eq!(p.kind, ControlKind::Monitor, "{ctx}");
     assert_eq!(
@@ -134,7 +95,9 @@ fn check_monitor_packet(name: &str, bytes: &[u8], expected: &str) {
 
 #[test]
 fn every_golden_packet_decodes_to_its_manifest_values() {
-    let Some(dir) = golden_dir() else { return };
+    let Some(dir) = golden_dir("golden") else {
+        return;
+    };
     let (scenarios, _) = manifest(&dir);
     assert_eq!(scenarios.len(), 14, "the manifest lists 14 scenarios");
     let mut checked = 0;
@@ -160,8 +123,12 @@ fn every_golden_packet_decodes_to_its_manifest_values() {
             continue;
         }
         // What we parse, we write back byte for byte.
-        let p = parse_control_any(&bytes, CONTROL_VERSION).unwrap();
-        assert_eq!(p.encode().as_slice(), bytes.as_slice(), "{file} re-encodes");
+        let p = parse_control_any(&bytes, SPL).unwrap();
+        assert_eq!(
+            p.encode().unwrap().as_slice(),
+            bytes.as_slice(),
+            "{file} re-encodes"
+        );
         checked += 1;
     }
     assert_eq!(checked, 28, "14 players + 14 monitor packets");
@@ -169,7 +136,9 @@ fn every_golden_packet_decodes_to_its_manifest_values() {
 
 #[test]
 fn status_packet_is_byte_identical_to_the_gamecontrollers() {
-    let Some(dir) = golden_dir() else { return };
+    let Some(dir) = golden_dir("golden") else {
+        return;
+    };
     let (_, line) = manifest(&dir);
     let pose = list(value(&line, "pose"));
     let ball = list(value(&line, "ball"));

@@ -2,25 +2,54 @@
 
 use proptest::prelude::*;
 use refsense_spl::{
-    CONTROL_PACKET_SIZE, CONTROL_VERSION, CompetitionPhase, CompetitionType, ControlKind,
-    ControlPacket, GamePhase, GestureAnnouncement, GestureKind, KICKING_TEAM_NONE, Penalty,
-    PlayerInfo, RobotStatus, STATUS_PACKET_SIZE, SetPlay, State, StatusPacket,
-    TEAM_MESSAGE_MAX_BYTES, TeamColour, TeamInfo, TeamMessage, TimeReference, WhistleAnnouncement,
-    WhistleSource, parse_control, parse_control_any,
+    CompetitionPhase, CompetitionType, ControlKind, ControlPacket, Division, GamePhase,
+    GestureAnnouncement, GestureKind, KICKING_TEAM_NONE, League, Penalty, PlayerInfo, RobotStatus,
+    STATUS_PACKET_SIZE, SetPlay, State, StatusPacket, TEAM_MESSAGE_MAX_BYTES, TeamColour, TeamInfo,
+    TeamMessage, TimeReference, Variant, WhistleAnnouncement, WhistleSource, parse_control,
+    parse_control_any,
 };
 
 fn pick<T: Copy + std::fmt::Debug + 'static>(all: &'static [T]) -> impl Strategy<Value = T> {
     proptest::sample::select(all)
 }
 
-fn player() -> impl Strategy<Value = PlayerInfo> {
-    (pick(Penalty::ALL), any::<u8>()).prop_map(|(penalty, secs_till_unpenalised)| PlayerInfo {
-        penalty,
-        secs_till_unpenalised,
-    })
+fn league() -> impl Strategy<Value = League> {
+    pick(League::ALL)
 }
 
-fn team(number: u8) -> impl Strategy<Value = TeamInfo> {
+fn player(league: League) -> impl Strategy<Value = PlayerInfo> {
+    let extra: u8 = if league == League::Hsl2026 { 255 } else { 0 };
+    (
+        proptest::sample::select(Penalty::all_in(league).collect::<Vec<_>>()),
+        any::<u8>(),
+        0..=extra,
+        0..=extra,
+    )
+        .prop_map(
+            |(penalty, secs_till_unpenalised, warnings, cautions)| PlayerInfo {
+                penalty,
+                secs_till_unpenalised,
+                warnings,
+                cautions,
+            },
+        )
+}
+
+fn variant(league: League) -> BoxedStrategy<Variant> {
+    match league {
+        League::Spl2025 => (pick(CompetitionPhase::ALL), pick(CompetitionType::ALL))
+            .prop_map(|(competition_phase, competition_type)| Variant::Spl2025 {
+                competition_phase,
+                competition_type,
+            })
+            .boxed(),
+        League::Hsl2026 => (pick(Division::ALL), any::<bool>())
+            .prop_map(|(division, stopped)| Variant::Hsl2026 { division, stopped })
+            .boxed(),
+    }
+}
+
+fn team(league: League, number: u8) -> impl Strategy<Value = TeamInfo> {
     (
         pick(TeamColour::ALL),
         pick(TeamColour::ALL),
@@ -29,7 +58,7 @@ fn team(number: u8) -> impl Strategy<Value = TeamInfo> {
         any::<u8>(),
         any::<u16>(),
         any::<u16>(),
-        proptest::array::uniform20(player()),
+        proptest::array::uniform20(player(league)),
     )
         .prop_map(
             move |(fc, gc, goalkeeper, score, penalty_shot, single_shots, budget, players)| {
@@ -48,42 +77,40 @@ fn team(number: u8) -> impl Strategy<Value = TeamInfo> {
         )
 }
 
+/// Any valid packet of either league.
 fn control() -> impl Strategy<Value = ControlPacket> {
-    (any::<u8>(), any::<u8>())
-        .prop_filter("distinct teams", |(a, b)| a != b)
-        .prop_flat_map(|(a, b)| {
+    (league(), any::<u8>(), any::<u8>())
+        .prop_filter("distinct teams", |(_, a, b)| a != b)
+        .prop_flat_map(|(league, a, b)| {
             (
                 (
                     prop_oneof![Just(ControlKind::Robots), Just(ControlKind::Monitor)],
                     any::<u8>(),
                     1u8..=20,
-                    pick(CompetitionPhase::ALL),
-                    pick(CompetitionType::ALL),
+                    variant(league),
                     pick(GamePhase::ALL),
-                    pick(State::ALL),
-                    pick(SetPlay::ALL),
+                    proptest::sample::select(State::all_in(league).collect::<Vec<_>>()),
+                    proptest::sample::select(SetPlay::all_in(league).collect::<Vec<_>>()),
                 ),
                 (
                     any::<bool>(),
                     prop_oneof![Just(a), Just(b), Just(KICKING_TEAM_NONE)],
                     any::<i16>(),
                     any::<i16>(),
-                    team(a),
-                    team(b),
+                    team(league, a),
+                    team(league, b),
                 ),
             )
         })
         .prop_map(
             |(
-                (kind, packet_number, ppt, cphase, ctype, gphase, state, set_play),
+                (kind, packet_number, ppt, variant, gphase, state, set_play),
                 (first_half, kicking_team, secs, sec2, t0, t1),
             )| ControlPacket {
                 kind,
-                version: CONTROL_VERSION,
+                variant,
                 packet_number,
                 players_per_team: ppt,
-                competition_phase: cphase,
-                competition_type: ctype,
                 game_phase: gphase,
                 state,
                 set_play,
@@ -188,37 +215,45 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(2000))]
 
     #[test]
-    fn parsers_never_panic_on_arbitrary_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..200)) {
-        let _ = parse_control_any(&bytes, CONTROL_VERSION);
+    fn parsers_never_panic_on_arbitrary_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..260)) {
+        for &league in League::ALL {
+            let _ = parse_control_any(&bytes, league);
+        }
         let _ = StatusPacket::parse(&bytes);
         let _ = TeamMessage::parse(&bytes);
     }
 
     #[test]
     fn parsers_never_panic_on_right_sized_bytes_with_valid_headers(
-        mut control in proptest::collection::vec(any::<u8>(), CONTROL_PACKET_SIZE),
+        league in league(),
+        mut control in proptest::collection::vec(any::<u8>(), 198),
         mut status in proptest::collection::vec(any::<u8>(), STATUS_PACKET_SIZE),
         mut team in proptest::collection::vec(any::<u8>(), 9..40),
     ) {
-        control[..5].copy_from_slice(b"RGme\x12");
+        control.truncate(league.control_packet_size());
+        control[..4].copy_from_slice(b"RGme");
+        control[4] = league.control_version();
         status[..5].copy_from_slice(b"RGrt\x04");
         team[..3].copy_from_slice(b"RF\x01");
-        let _ = parse_control(&control, CONTROL_VERSION);
+        let _ = parse_control(&control, league);
         let _ = StatusPacket::parse(&status);
         let _ = TeamMessage::parse(&team);
     }
 
     #[test]
     fn control_packets_round_trip(p in control()) {
-        prop_assert_eq!(parse_control_any(&p.encode(), CONTROL_VERSION), Ok(p));
+        let bytes = p.encode().unwrap();
+        prop_assert_eq!(bytes.len(), p.league().control_packet_size());
+        prop_assert_eq!(parse_control_any(&bytes, p.league()), Ok(p));
     }
 
     #[test]
-    fn accepted_control_bytes_re_encode_identically(p in control(), at in 0usize..CONTROL_PACKET_SIZE, v in any::<u8>()) {
-        let mut bytes = p.encode();
+    fn accepted_control_bytes_re_encode_identically(p in control(), at in 0usize..198, v in any::<u8>()) {
+        let mut bytes = p.encode().unwrap();
+        let at = at % bytes.len();
         bytes[at] = v;
-        if let Ok(q) = parse_control_any(&bytes, CONTROL_VERSION) {
-            prop_assert_eq!(q.encode(), bytes);
+        if let Ok(q) = parse_control_any(&bytes, p.league()) {
+            prop_assert_eq!(q.encode().unwrap(), bytes);
         }
     }
 

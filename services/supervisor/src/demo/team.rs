@@ -153,7 +153,7 @@ impl TeamSim {
             while !stop.load(Ordering::Relaxed) {
                 packet.packet_number = n;
                 n = n.wrapping_add(1);
-                let bytes = packet.encode();
+                let bytes = packet.encode().expect("the demo's packet encodes");
                 for p in &ports {
                     let _ = socket.send_to(&bytes, ("127.0.0.1", *p));
                 }
