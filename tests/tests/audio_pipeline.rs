@@ -7,10 +7,10 @@ use refsense_msgs::{AudioChunk, Spectrum, Stage};
 use refsense_tests::{Proc, isolate, wait_for};
 use refsense_transport::Transport;
 
-fn scene(dir: &std::path::Path, rate: u32, seconds: f32) -> std::path::PathBuf {
+fn scene(dir: &std::path::Path, channels: usize, rate: u32, seconds: f32) -> std::path::PathBuf {
     let n = (seconds * rate as f32) as usize;
     let mut rng = refsense_dsp::synth::Rng::new(7);
-    let channels: Vec<Vec<f32>> = (0..4)
+    let channels: Vec<Vec<f32>> = (0..channels)
         .map(|c| {
             let mut x = vec![0.0; n];
             refsense_dsp::synth::add_crowd(&mut x, rate, 0.02, &mut rng);
@@ -18,7 +18,7 @@ fn scene(dir: &std::path::Path, rate: u32, seconds: f32) -> std::path::PathBuf {
             x
         })
         .collect();
-    let path = dir.join(format!("scene-{rate}.wav"));
+    let path = dir.join(format!("scene-{}ch-{rate}.wav", channels.len()));
     wav::write_i16(&path, rate, &channels).unwrap();
     path
 }
@@ -33,10 +33,10 @@ fn offline(path: &std::path::Path) -> Vec<Vec<[f32; 513]>> {
     frames
 }
 
-fn run_pipeline(rate: u32) {
-    let prefix = isolate(&format!("audio{rate}"));
+fn run_pipeline(channels: usize, rate: u32) {
+    let prefix = isolate(&format!("audio{channels}x{rate}"));
     let dir = tempfile::tempdir().unwrap();
-    let wav_path = scene(dir.path(), rate, 2.0);
+    let wav_path = scene(dir.path(), channels, rate, 2.0);
     let expected = offline(&wav_path);
 
     let transport = Transport::new("test-subscriber").unwrap();
@@ -64,7 +64,12 @@ fn run_pipeline(rate: u32) {
             assert_eq!(h.stages()[0].stage(), Some(Stage::AudioCapture));
             assert_eq!(h.stages()[1].stage(), Some(Stage::AudioFeature));
             assert!(h.capture_ns <= h.stages()[0].received_ns);
-            got.push((h.seq, p.frame_index, p.features[..4].to_vec()));
+            assert_eq!(usize::from(p.channels), expected[0].len(), "channel count");
+            got.push((
+                h.seq,
+                p.frame_index,
+                p.features[..usize::from(p.channels)].to_vec(),
+            ));
         }
         while let Some(c) = chunks.receive() {
             chunk_seqs.push(c.header().seq);
@@ -110,8 +115,12 @@ fn run_pipeline(rate: u32) {
 // One test per file: the iceoryx2 prefix lives in the process environment, and `cargo test`
 // runs the tests of one file as threads of one process.
 #[test]
-fn live_spectra_equal_the_offline_stft_with_no_chunk_or_spectrum_lost_at_48k_and_44k1() {
-    run_pipeline(48_000);
+fn live_spectra_equal_the_offline_stft_with_no_chunk_or_spectrum_lost_for_3_to_8_channels_at_16_to_48_khz() {
+    run_pipeline(4, 48_000);
     // A 44.1 kHz source is resampled to 48 kHz the same way live and offline.
-    run_pipeline(44_100);
+    run_pipeline(4, 44_100);
+    // Other robots' microphone arrays (the HSL's arm64 robots): 3 to 8 channels, 16 to 48 kHz,
+    // with no code change (what capture reads is what the chunk says).
+    run_pipeline(3, 16_000);
+    run_pipeline(8, 32_000);
 }

@@ -47,7 +47,16 @@ enum Command {
         /// Directory of the service binaries (default: beside this binary).
         #[arg(long)]
         bin_dir: Option<PathBuf>,
+        /// The league the demo's team and GameController play in: `spl-2025` (v18 packets) or
+        /// `hsl-2026` (v19 packets, the kick-off hidden for 10 s).
+        #[arg(long, default_value = "spl-2025", value_parser = parse_league)]
+        league: refsense_spl::League,
     },
+}
+
+fn parse_league(name: &str) -> Result<refsense_spl::League, String> {
+    refsense_spl::League::from_name(name)
+        .ok_or_else(|| format!("unknown league {name:?}, expected spl-2025 or hsl-2026"))
 }
 
 fn main() -> std::process::ExitCode {
@@ -93,6 +102,6 @@ fn run(args: Args) -> anyhow::Result<()> {
             println!("removed the resources of {n} dead iceoryx2 nodes");
             Ok(())
         }
-        Command::Demo { bin_dir } => supervisor::demo::run_demo(bin_dir),
+        Command::Demo { bin_dir, league } => supervisor::demo::run_demo(bin_dir, league),
     }
 }

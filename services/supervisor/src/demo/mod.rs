@@ -25,14 +25,19 @@ pub use team::TeamSim;
 
 use crate::supervise::Supervisor;
 
-pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
+pub fn run_demo(bin_dir: Option<PathBuf>, league: refsense_spl::League) -> anyhow::Result<()> {
     let dir = std::env::temp_dir().join(format!("refsense-demo-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     // An isolated iceoryx2 prefix: the demo never touches a pipeline already running here.
     let prefix = format!("rsdemo{}_", std::process::id());
     // SAFETY: set before any thread is started; children inherit it.
     unsafe { std::env::set_var(refsense_transport::PREFIX_ENV, &prefix) };
-    let plan = DemoPlan::new(dir, bin_dir, format!("rsdemo{}r2_", std::process::id()))?;
+    let plan = DemoPlan::new(
+        dir,
+        bin_dir,
+        format!("rsdemo{}r2_", std::process::id()),
+        league,
+    )?;
 
     let transport = Transport::new("demo-monitor")?;
     let ports = MonitorPorts::new(&transport)?;
@@ -44,7 +49,13 @@ pub fn run_demo(bin_dir: Option<PathBuf>) -> anyhow::Result<()> {
         .map(|t| t.start_game_controller(Arc::clone(&gc_stop)));
     if plan.team.is_some() {
         println!(
-            "team: 3 team-comms robots of team 24 on loopback, a GameController sending SET at 2 Hz;"
+            "team: 3 team-comms robots of team 24 on loopback ({league}), a GameController sending SET at 2 Hz (v{} packets{});",
+            league.control_version(),
+            if league.has_standby() {
+                ""
+            } else {
+                ": robots see SET for 10 s after the kick-off whistle"
+            }
         );
         println!(
             "      robot 1 hears the pipeline's whistles, robot 2 its own microphones (its own pipeline), robot 3 hears nothing"

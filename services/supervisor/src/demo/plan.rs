@@ -59,6 +59,7 @@ impl DemoPlan {
         dir: PathBuf,
         bin_dir: Option<PathBuf>,
         robot2_prefix: String,
+        league: refsense_spl::League,
     ) -> anyhow::Result<DemoPlan> {
         let (wav, whistles) = write_demo_wav(&dir)?;
         println!(
@@ -101,7 +102,7 @@ impl DemoPlan {
             ));
         }
         let team = if whistle && exe_dir.join("team-comms").is_file() {
-            let team = TeamSim::new(&dir, robot2_prefix)?;
+            let team = TeamSim::new(&dir, robot2_prefix, league)?;
             services.extend(team.services());
             Some(team)
         } else {

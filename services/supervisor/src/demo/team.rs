@@ -27,6 +27,7 @@ pub struct TeamSim {
     robot2_prefix: String,
     /// What robot 2's microphones record.
     robot2_wav: PathBuf,
+    league: refsense_spl::League,
 }
 
 fn free_port() -> anyhow::Result<u16> {
@@ -38,7 +39,11 @@ fn free_port() -> anyhow::Result<u16> {
 impl TeamSim {
     /// Writes the robots' configs and robot 2's recording into `dir`; robot 2's pipeline runs
     /// on `robot2_prefix`.
-    pub fn new(dir: &Path, robot2_prefix: String) -> anyhow::Result<TeamSim> {
+    pub fn new(
+        dir: &Path,
+        robot2_prefix: String,
+        league: refsense_spl::League,
+    ) -> anyhow::Result<TeamSim> {
         let gc_socket = std::net::UdpSocket::bind("127.0.0.1:0")?;
         let status_port = gc_socket.local_addr()?.port();
         let control_ports = (0..3)
@@ -59,7 +64,8 @@ impl TeamSim {
                 _ => "",
             };
             let text = format!(
-                "team_number = {DEMO_TEAM}\nplayer_number = {}\nplayers_per_team = 3\n\
+                "league = \"{league}\"\nteam_number = {DEMO_TEAM}\nplayer_number = {}\n\
+                 players_per_team = 3\n\
                  [network]\ncontrol_bind = \"127.0.0.1:{}\"\nstatus_port = {status_port}\n\
                  team_bind = \"127.0.0.1:{}\"\nteam_destinations = [{}]\n{test}",
                 i + 1,
@@ -80,6 +86,7 @@ impl TeamSim {
             gc_socket,
             robot2_prefix,
             robot2_wav,
+            league,
         })
     }
 
@@ -146,8 +153,9 @@ impl TeamSim {
             .try_clone()
             .expect("clone of a bound UDP socket");
         let ports = self.control_ports.clone();
+        let league = self.league;
         std::thread::spawn(move || {
-            let mut packet = refsense_spl::ControlPacket::new_game(DEMO_TEAM, 5, 3);
+            let mut packet = refsense_spl::ControlPacket::new_game_in(league, DEMO_TEAM, 5, 3);
             packet.state = refsense_spl::State::Set;
             let mut n = 0u8;
             while !stop.load(Ordering::Relaxed) {
