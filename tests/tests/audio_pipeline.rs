@@ -115,7 +115,8 @@ fn run_pipeline(channels: usize, rate: u32) {
 // One test per file: the iceoryx2 prefix lives in the process environment, and `cargo test`
 // runs the tests of one file as threads of one process.
 #[test]
-fn live_spectra_equal_the_offline_stft_with_no_chunk_or_spectrum_lost_for_3_to_8_channels_at_16_to_48_khz() {
+fn live_spectra_equal_the_offline_stft_with_no_chunk_or_spectrum_lost_for_3_to_8_channels_at_16_to_48_khz()
+ {
     run_pipeline(4, 48_000);
     // A 44.1 kHz source is resampled to 48 kHz the same way live and offline.
     run_pipeline(4, 44_100);
