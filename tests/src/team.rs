@@ -22,6 +22,7 @@ pub fn whistle_message(
             channels_voted: 4,
             channels_used: 4,
             source: None,
+            relayed: Default::default(),
         }),
         gesture: None,
         status: None,

@@ -103,6 +103,11 @@ impl WhistleConsensus {
         }
     }
 
+    /// The detections held (own and teammates').
+    pub fn detections(&self) -> &[WhistleDetection] {
+        &self.detections
+    }
+
     /// Whether a detection of `player` at `t_ns` belongs to a whistle found not to be ours.
     pub fn is_rejected(&self, player: u8, t_ns: u64) -> bool {
         self.rejected

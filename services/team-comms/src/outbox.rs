@@ -5,7 +5,8 @@
 
 use refsense_msgs::RobotPose;
 use refsense_spl::{
-    GestureAnnouncement, GestureKind, League, RobotStatus, State, TeamMessage, WhistleAnnouncement,
+    GestureAnnouncement, GestureKind, League, Relayed, RobotStatus, State, TeamMessage,
+    WhistleAnnouncement,
 };
 
 use crate::budget::{Budget, Priority};
@@ -55,6 +56,10 @@ pub struct TeamView<'a> {
     pub ready_blocked: bool,
     pub clock: &'a CommonClock,
 }
+
+/// The largest message with every relayed sighting (`TeamMessage::largest_in`): leagues whose
+/// limit is below it (the SPL's 128 bytes) never relay.
+const RELAYED_MESSAGE_BYTES: usize = 216;
 
 #[derive(Debug)]
 pub struct Outbox {
@@ -257,7 +262,17 @@ impl Outbox {
             stats.budget_refused += 1;
             return messages;
         }
-        let message = self.message(now_ns, team.clock, whistle, gesture, status_due, pose);
+        // Where the league's size limit has the room (HSL), a whistle announcement also carries
+        // where the teammates heard it from, for robots that lost their messages.
+        let relayed = match whistle.map(|s| s.what) {
+            Some(Announcement::Whistle(d)) if self.max_bytes >= RELAYED_MESSAGE_BYTES => {
+                team.whistle.relayable(d.time_ns)
+            }
+            _ => Relayed::default(),
+        };
+        let message = self.message(
+            now_ns, team.clock, whistle, gesture, status_due, pose, relayed,
+        );
         match message.encode() {
             Ok(bytes) => {
                 assert!(
@@ -280,6 +295,7 @@ impl Outbox {
         messages
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn message(
         &self,
         now_ns: u64,
@@ -288,6 +304,7 @@ impl Outbox {
         gesture: Option<Scheduled>,
         status_due: bool,
         pose: &mut dyn FnMut() -> RobotPose,
+        relayed: Relayed,
     ) -> TeamMessage {
         let (time_reference, _) = clock.encode(now_ns, now_ns);
         let offset = |t: u64| {
@@ -309,6 +326,7 @@ impl Outbox {
                     source: d.sighting.map(|s| {
                         refsense_spl::WhistleSource::from_sighting(&s, d.direction_confidence)
                     }),
+                    relayed,
                 }),
                 Announcement::Gesture { .. } => None,
             }),

@@ -4,8 +4,11 @@
 //! [`crate::service`].
 
 use refsense_msgs::{RobotPose, WhistleEvent};
+use refsense_spl::field::Sighting;
 use refsense_spl::field::WhistleVerdict;
-use refsense_spl::{GamePhase, League, State, WhistleAnnouncement};
+use refsense_spl::{
+    GamePhase, League, Relayed, RelayedSighting, State, WhistleAnnouncement, WhistleSource,
+};
 
 use crate::config::{FieldConfig, WhistleConfig};
 use crate::consensus::{Agreement, WhistleConsensus, WhistleDetection};
@@ -16,6 +19,17 @@ use crate::whistle_source::WhistleSources;
 
 /// How long a whistle heard before this robot saw SET/PLAYING waits for that packet.
 const STATE_WAIT_MS: u64 = 1_500;
+/// Relayed sightings kept at once (a handful per whistle; the oldest goes first).
+const MAX_RELAYED_KEPT: usize = 64;
+
+/// A teammate's sighting that another robot relayed: where `player` heard the whistle at
+/// `time_ns` from. Used only to judge where a whistle was, never as `player`'s vote.
+#[derive(Debug, Clone, Copy)]
+struct RelayedSeen {
+    player: u8,
+    time_ns: u64,
+    sighting: Sighting,
+}
 
 #[derive(Debug)]
 pub struct WhistlePolicy {
@@ -30,6 +44,7 @@ pub struct WhistlePolicy {
     since_ns: u64,
     /// Detections up to here belong to a whistle the team already acted on.
     consumed_ns: u64,
+    relayed: Vec<RelayedSeen>,
 }
 
 impl WhistlePolicy {
@@ -42,6 +57,7 @@ impl WhistlePolicy {
             config,
             since_ns: 0,
             consumed_ns: 0,
+            relayed: Vec::new(),
         }
     }
 
@@ -84,6 +100,7 @@ impl WhistlePolicy {
     pub fn restart(&mut self, now_ns: u64, forget: bool) {
         if forget {
             self.consensus.clear();
+            self.relayed.clear();
         }
         self.since_ns = now_ns;
     }
@@ -152,6 +169,16 @@ impl WhistlePolicy {
             tracing::info!(player, why, "teammate's whistle is not from our field");
             false
         } else {
+            for r in w.relayed.iter().filter(|r| r.player != self.me) {
+                if self.relayed.len() >= MAX_RELAYED_KEPT {
+                    self.relayed.remove(0);
+                }
+                self.relayed.push(RelayedSeen {
+                    player: r.player,
+                    time_ns,
+                    sighting: r.source.sighting(),
+                });
+            }
             self.consensus.add(WhistleDetection {
                 player,
                 time_ns,
@@ -180,9 +207,26 @@ impl WhistlePolicy {
             return None;
         }
         self.consensus.expire(now_ns);
+        let window = ms(self.config.window_ms);
+        self.relayed
+            .retain(|r| r.time_ns + window >= self.since_ns && r.time_ns + 2 * window >= now_ns);
         loop {
             let a = self.consensus.agreement(active_mask, self.since_ns)?;
-            match self.sources.judge_team(&a.sightings()) {
+            // The supporters' own sightings, and those relayed for active robots whose own
+            // messages did not reach us (they do not vote, they only say where it was).
+            let mut sightings = a.sightings();
+            let mut relayed_players = 0u32;
+            for r in &self.relayed {
+                let b = crate::consensus::bit(r.player);
+                if (a.supporters | relayed_players) & b == 0
+                    && active_mask & b != 0
+                    && r.time_ns.abs_diff(a.time_ns) <= window
+                {
+                    relayed_players |= b;
+                    sightings.push(r.sighting);
+                }
+            }
+            match self.sources.judge_team(&sightings) {
                 WhistleVerdict::Ours => return Some(a),
                 WhistleVerdict::NotOurs(why) => {
                     stats.whistles_not_ours += 1;
@@ -206,5 +250,25 @@ impl WhistlePolicy {
 
     pub fn gc_delay_ms(&self) -> u64 {
         self.config.gc_delay_ms
+    }
+
+    /// The first-hand sightings of teammates (not this robot's, not relayed ones) that this
+    /// robot holds for a whistle at `time_ns`: what its announcement relays where the league's
+    /// message size has the room.
+    pub fn relayable(&self, time_ns: u64) -> Relayed {
+        let window = ms(self.config.window_ms);
+        let mut out = Relayed::default();
+        for d in self.consensus.detections() {
+            if let Some(s) = d.sighting
+                && d.player != self.me
+                && d.time_ns.abs_diff(time_ns) <= window
+            {
+                out.push(RelayedSighting {
+                    player: d.player,
+                    source: WhistleSource::from_sighting(&s, d.direction_confidence),
+                });
+            }
+        }
+        out
     }
 }

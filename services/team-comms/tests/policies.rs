@@ -1123,3 +1123,119 @@ fn each_profile_refuses_the_other_leagues_control_packets() {
         assert_eq!(r.budget_left(), Some(mine.message_budget()), "{mine}");
     }
 }
+
+in_both_leagues! {
+    fn announcements_relay_the_teammates_bearings_only_where_the_message_has_the_room(league) {
+        let mut sim = Sim::new_in(league, 3, |_| {});
+        sim.set_state(State::Set);
+        sim.pose(1, -2.0, 0.0, 0.0);
+        sim.pose(2, 2.0, 0.0, 0.0);
+        // Our referee at (1, 3.2) on the side line.
+        let toward = |x: f32, y: f32| (3.2f32 - y).atan2(1.0 - x).to_degrees();
+        sim.whistle_from(1, toward(-2.0, 0.0), 0.0);
+        sim.whistle_from(2, toward(2.0, 0.0), 0.0);
+        sim.run_for(500 * MS);
+        assert!(sim.all_in(GameState::Playing));
+        let relayed: Vec<(u8, Vec<u8>)> = sim
+            .sent
+            .iter()
+            .filter_map(|(p, b)| {
+                let m = TeamMessage::parse(b).unwrap();
+                let w = m.whistle?;
+                (!w.relayed.is_empty())
+                    .then(|| (*p, w.relayed.iter().map(|r| r.player).collect()))
+            })
+            .collect();
+        match league {
+            League::Spl2025 => {
+                assert!(relayed.is_empty(), "SPL messages have no room: {relayed:?}");
+                assert!(sim.sent.iter().all(|(_, b)| b.len() <= 44));
+            }
+            League::Hsl2026 => {
+                // The repeat copies carry the other robot's bearing (never the sender's own).
+                assert!(relayed.contains(&(1, vec![2])), "{relayed:?}");
+                assert!(relayed.contains(&(2, vec![1])), "{relayed:?}");
+            }
+        }
+    }
+}
+
+#[test]
+fn hsl_a_relayed_bearing_puts_a_next_field_whistle_off_our_field_for_a_robot_that_lost_its_message()
+{
+    use refsense_spl::field::Sighting;
+    use refsense_spl::{RelayedSighting, WhistleSource};
+    // Robot 3 hears the whistle without a direction and gets robot 2's announcement, but lost
+    // robot 1's. The whistle is at (0, 9), two fields over: robot 2's bearing alone stays on
+    // our field; with robot 1's bearing, relayed by robot 2, the two cross off it.
+    let sighting_from = |x: f32, y: f32| Sighting {
+        x_m: x,
+        y_m: y,
+        bearing_rad: (9.0f32 - y).atan2(0.0 - x),
+        distance_m: None,
+    };
+    let run = |relay: bool| {
+        let mut r = TeamComms::new(Config {
+            player_number: 3,
+            players_per_team: 3,
+            ..config(League::Hsl2026)
+        });
+        let mut gc = ControlPacket::new_game_in(League::Hsl2026, TEAM, OPPONENT, 3);
+        gc.state = State::Set;
+        let bytes = gc.encode().unwrap();
+        let mut now = 1_000 * S;
+        r.process(
+            now,
+            Input::Control {
+                bytes: &bytes,
+                from: GC,
+            },
+        );
+        // Whistles from before SET showed are stale: this one comes a second later.
+        now += S;
+        r.process(
+            now,
+            Input::Whistle(WhistleEvent {
+                start_ns: now - 200 * MS,
+                end_ns: now,
+                confidence: 0.9,
+                channel_mask: 0b1111,
+                channels_used: 4,
+                ..WhistleEvent::default()
+            }),
+        );
+        let mut m = refsense_tests::team::whistle_message(TEAM, 2, 1, -200, 0.9);
+        let w = m.whistle.as_mut().unwrap();
+        w.source = Some(WhistleSource::from_sighting(&sighting_from(2.0, 0.0), 0.8));
+        if relay {
+            w.relayed.push(RelayedSighting {
+                player: 1,
+                source: WhistleSource::from_sighting(&sighting_from(-2.0, 0.0), 0.8),
+            });
+        }
+        r.process(
+            now + MS,
+            Input::Team {
+                bytes: &m.encode().unwrap(),
+                from: robot_ip(2),
+            },
+        );
+        for t in 0..50 {
+            r.process(now + 2 * MS + t * 10 * MS, Input::Tick);
+        }
+        (
+            GameState::from_code(r.decision().state).unwrap(),
+            r.stats.whistles_not_ours,
+        )
+    };
+    assert_eq!(
+        run(false),
+        (GameState::Playing, 0),
+        "one bearing alone is ours"
+    );
+    assert_eq!(
+        run(true),
+        (GameState::Set, 1),
+        "the relayed bearing rejects it"
+    );
+}

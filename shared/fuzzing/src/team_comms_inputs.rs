@@ -223,6 +223,7 @@ fn teammate_message(b: &mut Bytes<'_>, team: u8) -> TeamMessage {
                     distance_dm: b.byte(),
                     confidence: b.byte(),
                 }),
+                relayed: Default::default(),
             }
         }),
         gesture: (flags & 8 != 0).then(|| GestureAnnouncement {

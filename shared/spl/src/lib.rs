@@ -22,9 +22,9 @@ pub use control::{
 pub use league::League;
 pub use status::{STATUS_HEADER, STATUS_PACKET_SIZE, STATUS_VERSION, StatusError, StatusPacket};
 pub use team::{
-    GestureAnnouncement, GestureKind, RobotStatus, TEAM_MESSAGE_MAGIC, TEAM_MESSAGE_VERSION,
-    TeamMessage, TeamMessageError, TimeReference, WhistleAnnouncement, WhistleSource, to_mm,
-    to_mrad,
+    GestureAnnouncement, GestureKind, MAX_RELAYED, Relayed, RelayedSighting, RobotStatus,
+    TEAM_MESSAGE_MAGIC, TEAM_MESSAGE_VERSION, TeamMessage, TeamMessageError, TimeReference,
+    WhistleAnnouncement, WhistleSource, to_mm, to_mrad,
 };
 
 /// Players per team in the packet (`MAX_NUM_PLAYERS`); player numbers are 1..=20.

@@ -1,5 +1,7 @@
 //! refsense's team message: a compact, versioned announcement of referee signals (whistle,
-//! gesture) and an optional small robot status. Always at most 128 bytes (44 at most today).
+//! gesture) and an optional small robot status. At most 44 bytes without relayed sightings (the
+//! SPL's 128-byte limit), at most 216 with them (the HSL's 512-byte limit: only HSL robots
+//! send them).
 //!
 //! Layout v1 (little-endian, packed):
 //!
@@ -9,10 +11,11 @@
 //! | 2 | 1 | version = 1 |
 //! | 3 | 1 | player number 1..=20 |
 //! | 4 | 1 | team number (not 255) |
-//! | 5 | 1 | flags: bit 0 whistle, bit 1 gesture, bit 2 status, bit 3 times refer to a GameController packet, bit 4 whistle source (only with bit 0); other bits 0 |
+//! | 5 | 1 | flags: bit 0 whistle, bit 1 gesture, bit 2 status, bit 3 times refer to a GameController packet, bit 4 whistle source (only with bit 0), bit 5 relayed sightings (only with bit 0); other bits 0 |
 //! | 6 | 2 | message counter (per robot, wraps) |
 //! | 8 | 1 | reference packet number (bit 3 set), else 0 |
 //! | 9.. | 10 | whistle: start offset ms i32, confidence f32 [0,1], channels voted u8, channels used u8 (voted <= used <= 8) |
+//! | .. | 1 + 9 n | relayed sightings: n (1..=19), then per teammate: player u8 (1..=20, not the sender, each once), x mm i16, y mm i16, bearing mrad i16, distance 0.1 m u8, confidence u8 (as the whistle source): where the sender's teammates heard the same whistle from, as the sender holds them |
 //! | .. | 9 | gesture: first-frame offset ms i32, probability f32 [0,1], kind u8 (1 ready, 2 kick-in for the sender's team, 3 kick-in for the opponent) |
 //! | .. | 8 | status: x mm i16, y mm i16, theta mrad i16, fallen u8 0/1, ball age 0.1 s u8 (255 = never / older) |
 //!
@@ -31,13 +34,21 @@ const WHISTLE_SIZE: usize = 10;
 const GESTURE_SIZE: usize = 9;
 const STATUS_SIZE: usize = 8;
 const SOURCE_SIZE: usize = 8;
+const RELAYED_ENTRY_SIZE: usize = 1 + SOURCE_SIZE;
+/// Relayed sightings a message can carry (every other player of a 20-player team).
+pub const MAX_RELAYED: usize = 19;
 const FLAG_WHISTLE: u8 = 1;
 const FLAG_GESTURE: u8 = 2;
 const FLAG_STATUS: u8 = 4;
 const FLAG_GC_REFERENCE: u8 = 8;
 const FLAG_WHISTLE_SOURCE: u8 = 16;
-const KNOWN_FLAGS: u8 =
-    FLAG_WHISTLE | FLAG_GESTURE | FLAG_STATUS | FLAG_GC_REFERENCE | FLAG_WHISTLE_SOURCE;
+const FLAG_RELAYED: u8 = 32;
+const KNOWN_FLAGS: u8 = FLAG_WHISTLE
+    | FLAG_GESTURE
+    | FLAG_STATUS
+    | FLAG_GC_REFERENCE
+    | FLAG_WHISTLE_SOURCE
+    | FLAG_RELAYED;
 const MAX_CHANNELS: u8 = 8;
 
 /// Why a team message was rejected (or cannot be encoded).
@@ -71,6 +82,10 @@ pub enum TeamMessageError {
     InvalidState { got: u8 },
     #[error("a whistle source section without a whistle")]
     StraySource,
+    #[error("a relayed sightings section without a whistle")]
+    StrayRelayed,
+    #[error("relayed sightings: {why}")]
+    InvalidRelayed { why: &'static str },
     #[error("whistle bearing {got} mrad is outside [-3142, 3142]")]
     InvalidBearing { got: i16 },
 }
@@ -93,6 +108,79 @@ pub struct WhistleAnnouncement {
     pub channels_used: u8,
     /// Where the whistle came from, when the sender knew its own pose and heard a direction.
     pub source: Option<WhistleSource>,
+    /// Where teammates heard the same whistle from, as the sender holds them (HSL messages
+    /// only: they do not fit the SPL's 128 bytes). Receivers use them only to judge where the
+    /// whistle was, never as a teammate's vote.
+    pub relayed: Relayed,
+}
+
+/// A teammate's sighting of a whistle, relayed by another robot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RelayedSighting {
+    pub player: u8,
+    pub source: WhistleSource,
+}
+
+/// Up to [`MAX_RELAYED`] relayed sightings, each player once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Relayed {
+    len: u8,
+    entries: [RelayedSighting; MAX_RELAYED],
+}
+
+impl Default for Relayed {
+    fn default() -> Self {
+        let empty = RelayedSighting {
+            player: 0,
+            source: WhistleSource {
+                x_mm: 0,
+                y_mm: 0,
+                bearing_mrad: 0,
+                distance_dm: 0,
+                confidence: 0,
+            },
+        };
+        Relayed {
+            len: 0,
+            entries: [empty; MAX_RELAYED],
+        }
+    }
+}
+
+impl Relayed {
+    /// Adds a sighting; false when full or when `player` is already in.
+    pub fn push(&mut self, s: RelayedSighting) -> bool {
+        if usize::from(self.len) >= MAX_RELAYED || self.iter().any(|e| e.player == s.player) {
+            return false;
+        }
+        self.entries[usize::from(self.len)] = s;
+        self.len += 1;
+        true
+    }
+
+    pub fn as_slice(&self) -> &[RelayedSighting] {
+        &self.entries[..usize::from(self.len)]
+    }
+
+    pub fn iter(&self) -> impl Iterator<Item = &RelayedSighting> {
+        self.as_slice().iter()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    pub fn len(&self) -> usize {
+        usize::from(self.len)
+    }
+
+    fn encoded_len(&self) -> usize {
+        if self.is_empty() {
+            0
+        } else {
+            1 + RELAYED_ENTRY_SIZE * self.len()
+        }
+    }
 }
 
 /// Where a teammate heard a whistle from, in the field frame (origin at the field centre, x
@@ -120,6 +208,24 @@ pub fn to_mrad(rad: f32) -> i16 {
 }
 
 impl WhistleSource {
+    fn encode_into(&self, b: &mut Vec<u8>) {
+        b.extend_from_slice(&self.x_mm.to_le_bytes());
+        b.extend_from_slice(&self.y_mm.to_le_bytes());
+        b.extend_from_slice(&self.bearing_mrad.to_le_bytes());
+        b.push(self.distance_dm);
+        b.push(self.confidence);
+    }
+
+    fn decode(bytes: &[u8], at: usize) -> WhistleSource {
+        WhistleSource {
+            x_mm: i16_le(bytes, at),
+            y_mm: i16_le(bytes, at + 2),
+            bearing_mrad: i16_le(bytes, at + 4),
+            distance_dm: bytes[at + 6],
+            confidence: bytes[at + 7],
+        }
+    }
+
     /// A sighting as the team message carries it (bearing wrapped, distance in 0.1 m, 0.1 m
     /// to 25.5 m; confidence in 1/255).
     pub fn from_sighting(s: &Sighting, confidence: f32) -> WhistleSource {
@@ -224,8 +330,11 @@ impl TeamMessage {
     pub fn encoded_len(&self) -> usize {
         HEADER_SIZE
             + match &self.whistle {
-                Some(w) if w.source.is_some() => WHISTLE_SIZE + SOURCE_SIZE,
-                Some(_) => WHISTLE_SIZE,
+                Some(w) => {
+                    WHISTLE_SIZE
+                        + if w.source.is_some() { SOURCE_SIZE } else { 0 }
+                        + w.relayed.encoded_len()
+                }
                 None => 0,
             }
             + if self.gesture.is_some() {
@@ -273,6 +382,11 @@ impl TeamMessage {
                     FLAG_WHISTLE_SOURCE
                 } else {
                     0
+                }
+                | if self.whistle.is_some_and(|w| !w.relayed.is_empty()) {
+                    FLAG_RELAYED
+                } else {
+                    0
                 },
         );
         b.extend_from_slice(&self.counter.to_le_bytes());
@@ -283,11 +397,14 @@ impl TeamMessage {
             b.push(w.channels_voted);
             b.push(w.channels_used);
             if let Some(src) = &w.source {
-                b.extend_from_slice(&src.x_mm.to_le_bytes());
-                b.extend_from_slice(&src.y_mm.to_le_bytes());
-                b.extend_from_slice(&src.bearing_mrad.to_le_bytes());
-                b.push(src.distance_dm);
-                b.push(src.confidence);
+                src.encode_into(&mut b);
+            }
+            if !w.relayed.is_empty() {
+                b.push(w.relayed.len);
+                for r in w.relayed.iter() {
+                    b.push(r.player);
+                    r.source.encode_into(&mut b);
+                }
             }
         }
         if let Some(g) = &self.gesture {
@@ -327,6 +444,30 @@ impl TeamMessage {
         if has(FLAG_WHISTLE_SOURCE) && !has(FLAG_WHISTLE) {
             return Err(TeamMessageError::StraySource);
         }
+        if has(FLAG_RELAYED) && !has(FLAG_WHISTLE) {
+            return Err(TeamMessageError::StrayRelayed);
+        }
+        let relayed_at = HEADER_SIZE
+            + WHISTLE_SIZE
+            + if has(FLAG_WHISTLE_SOURCE) {
+                SOURCE_SIZE
+            } else {
+                0
+            };
+        let relayed_len = if has(FLAG_RELAYED) {
+            let n = *bytes.get(relayed_at).ok_or(TeamMessageError::WrongLength {
+                got: bytes.len(),
+                expected: relayed_at + 1,
+            })?;
+            if n == 0 || usize::from(n) > MAX_RELAYED {
+                return Err(TeamMessageError::InvalidRelayed {
+                    why: "count must be 1..=19",
+                });
+            }
+            1 + RELAYED_ENTRY_SIZE * usize::from(n)
+        } else {
+            0
+        };
         let expected = HEADER_SIZE
             + if has(FLAG_WHISTLE) { WHISTLE_SIZE } else { 0 }
             + if has(FLAG_WHISTLE_SOURCE) {
@@ -334,6 +475,7 @@ impl TeamMessage {
             } else {
                 0
             }
+            + relayed_len
             + if has(FLAG_GESTURE) { GESTURE_SIZE } else { 0 }
             + if has(FLAG_STATUS) { STATUS_SIZE } else { 0 };
         if bytes.len() != expected {
@@ -357,17 +499,28 @@ impl TeamMessage {
                 channels_voted: bytes[at + 8],
                 channels_used: bytes[at + 9],
                 source: None,
+                relayed: Relayed::default(),
             };
             at += WHISTLE_SIZE;
             if has(FLAG_WHISTLE_SOURCE) {
-                w.source = Some(WhistleSource {
-                    x_mm: i16_le(bytes, at),
-                    y_mm: i16_le(bytes, at + 2),
-                    bearing_mrad: i16_le(bytes, at + 4),
-                    distance_dm: bytes[at + 6],
-                    confidence: bytes[at + 7],
-                });
+                w.source = Some(WhistleSource::decode(bytes, at));
                 at += SOURCE_SIZE;
+            }
+            if has(FLAG_RELAYED) {
+                let n = usize::from(bytes[at]);
+                at += 1;
+                for _ in 0..n {
+                    let r = RelayedSighting {
+                        player: bytes[at],
+                        source: WhistleSource::decode(bytes, at + 1),
+                    };
+                    if !w.relayed.push(r) {
+                        return Err(TeamMessageError::InvalidRelayed {
+                            why: "a player is relayed twice",
+                        });
+                    }
+                    at += RELAYED_ENTRY_SIZE;
+                }
             }
             Some(w)
         } else {
@@ -439,12 +592,24 @@ impl TeamMessage {
                     used: w.channels_used,
                 });
             }
-            if let Some(src) = &w.source
-                && !(-3142..=3142).contains(&src.bearing_mrad)
-            {
-                return Err(TeamMessageError::InvalidBearing {
-                    got: src.bearing_mrad,
-                });
+            for src in w.source.iter().chain(w.relayed.iter().map(|r| &r.source)) {
+                if !(-3142..=3142).contains(&src.bearing_mrad) {
+                    return Err(TeamMessageError::InvalidBearing {
+                        got: src.bearing_mrad,
+                    });
+                }
+            }
+            for r in w.relayed.iter() {
+                if r.player == 0 || usize::from(r.player) > MAX_NUM_PLAYERS {
+                    return Err(TeamMessageError::InvalidRelayed {
+                        why: "player number must be 1..=20",
+                    });
+                }
+                if r.player == self.player_number {
+                    return Err(TeamMessageError::InvalidRelayed {
+                        why: "the sender relays itself",
+                    });
+                }
             }
         }
         if let Some(g) = &self.gesture {
@@ -453,7 +618,31 @@ impl TeamMessage {
         Ok(())
     }
 
-    /// The largest message this format can carry: every section present.
+    /// The largest message of `league`: every section present, and in the HSL also a relayed
+    /// sighting of every other player.
+    pub fn largest_in(league: crate::League) -> TeamMessage {
+        let mut m = TeamMessage::largest();
+        if league.team_message_max_bytes() >= 216
+            && let Some(w) = m.whistle.as_mut()
+        {
+            for player in 1..=19 {
+                w.relayed.push(RelayedSighting {
+                    player,
+                    source: WhistleSource {
+                        x_mm: i16::MAX,
+                        y_mm: i16::MIN,
+                        bearing_mrad: -3142,
+                        distance_dm: 255,
+                        confidence: 255,
+                    },
+                });
+            }
+        }
+        m
+    }
+
+    /// The largest message without relayed sightings (what SPL robots send): every other
+    /// section present.
     pub fn largest() -> TeamMessage {
         TeamMessage {
             player_number: 20,
@@ -472,6 +661,7 @@ impl TeamMessage {
                     distance_dm: 255,
                     confidence: 255,
                 }),
+                relayed: Relayed::default(),
             }),
             gesture: Some(GestureAnnouncement {
                 offset_ms: i32::MAX,
@@ -503,6 +693,54 @@ mod tests {
     }
 
     #[test]
+    fn largest_messages_fit_their_leagues_limits() {
+        for &league in crate::League::ALL {
+            let m = TeamMessage::largest_in(league);
+            let bytes = m.encode().unwrap();
+            assert!(bytes.len() <= league.team_message_max_bytes(), "{league}");
+            assert_eq!(bytes.len(), m.encoded_len());
+            assert_eq!(TeamMessage::parse(&bytes), Ok(m));
+        }
+        let hsl = TeamMessage::largest_in(crate::League::Hsl2026);
+        assert_eq!(hsl.encode().unwrap().len(), 44 + 1 + 19 * 9);
+        assert_eq!(hsl.whistle.unwrap().relayed.len(), 19);
+    }
+
+    #[test]
+    fn relayed_sightings_are_checked() {
+        let base = TeamMessage::largest_in(crate::League::Hsl2026);
+        // The sender (player 20) relaying itself.
+        let mut m = base;
+        let w = m.whistle.as_mut().unwrap();
+        w.relayed = Relayed::default();
+        w.relayed.push(RelayedSighting {
+            player: 20,
+            source: w.source.unwrap(),
+        });
+        assert!(matches!(
+            m.encode(),
+            Err(TeamMessageError::InvalidRelayed { .. })
+        ));
+        // A player twice, a count of 0, a relay without a whistle: all refused on the wire.
+        let bytes = base.encode().unwrap();
+        let at = 9 + 10 + 8;
+        assert_eq!(bytes[at], 19);
+        let mut twice = bytes.clone();
+        twice[at + 1 + 9] = twice[at + 1];
+        assert!(matches!(
+            TeamMessage::parse(&twice),
+            Err(TeamMessageError::InvalidRelayed { .. })
+        ));
+        let mut zero = bytes.clone();
+        zero[at] = 0;
+        assert!(TeamMessage::parse(&zero).is_err());
+        let mut stray = bytes.clone();
+        stray[5] &= !1;
+        assert!(TeamMessage::parse(&stray).is_err());
+        assert!(TeamMessage::parse(&bytes[..bytes.len() - 1]).is_err());
+    }
+
+    #[test]
     fn rejects_truncated_padded_and_foreign_messages() {
         let bytes = TeamMessage::largest().encode().unwrap();
         assert!(matches!(
@@ -519,10 +757,10 @@ mod tests {
             Err(TeamMessageError::WrongMagic { .. })
         ));
         let mut flags = bytes.clone();
-        flags[5] |= 0x20;
+        flags[5] |= 0x40;
         assert!(matches!(
             TeamMessage::parse(&flags),
-            Err(TeamMessageError::UnknownFlags { got: 0x20 })
+            Err(TeamMessageError::UnknownFlags { got: 0x40 })
         ));
         let mut stray = bytes.clone();
         stray[5] &= !1;

@@ -3,10 +3,10 @@
 use proptest::prelude::*;
 use refsense_spl::{
     CompetitionPhase, CompetitionType, ControlKind, ControlPacket, Division, GamePhase,
-    GestureAnnouncement, GestureKind, KICKING_TEAM_NONE, League, Penalty, PlayerInfo, RobotStatus,
-    STATUS_PACKET_SIZE, SetPlay, State, StatusPacket, TEAM_MESSAGE_MAX_BYTES, TeamColour, TeamInfo,
-    TeamMessage, TimeReference, Variant, WhistleAnnouncement, WhistleSource, parse_control,
-    parse_control_any,
+    GestureAnnouncement, GestureKind, KICKING_TEAM_NONE, League, Penalty, PlayerInfo, Relayed,
+    RelayedSighting, RobotStatus, STATUS_PACKET_SIZE, SetPlay, State, StatusPacket,
+    TEAM_MESSAGE_MAX_BYTES, TeamColour, TeamInfo, TeamMessage, TimeReference, Variant,
+    WhistleAnnouncement, WhistleSource, parse_control, parse_control_any,
 };
 
 fn pick<T: Copy + std::fmt::Debug + 'static>(all: &'static [T]) -> impl Strategy<Value = T> {
@@ -147,14 +147,22 @@ fn team_message() -> impl Strategy<Value = TeamMessage> {
         unit(),
         0u8..=8,
         0u8..=8,
-        proptest::option::of(source),
+        proptest::option::of(source.clone()),
+        proptest::collection::vec((1u8..=20, source), 0..=19),
     )
-        .prop_map(|(o, c, a, b, source)| WhistleAnnouncement {
-            offset_ms: o,
-            confidence: c,
-            channels_voted: a.min(b),
-            channels_used: a.max(b),
-            source,
+        .prop_map(|(o, c, a, b, source, relays)| {
+            let mut relayed = Relayed::default();
+            for (player, source) in relays {
+                relayed.push(RelayedSighting { player, source });
+            }
+            WhistleAnnouncement {
+                offset_ms: o,
+                confidence: c,
+                channels_voted: a.min(b),
+                channels_used: a.max(b),
+                source,
+                relayed,
+            }
         });
     let gesture = (
         any::<i32>(),
@@ -203,7 +211,15 @@ fn team_message() -> impl Strategy<Value = TeamMessage> {
                     team_number,
                     counter,
                     time_reference,
-                    whistle,
+                    whistle: whistle.map(|mut w| {
+                        // A sender never relays itself.
+                        let mut relayed = Relayed::default();
+                        for r in w.relayed.iter().filter(|r| r.player != player_number) {
+                            relayed.push(*r);
+                        }
+                        w.relayed = relayed;
+                        w
+                    }),
                     gesture,
                     status,
                 }
@@ -268,9 +284,13 @@ proptest! {
     }
 
     #[test]
-    fn team_messages_round_trip_within_128_bytes(m in team_message()) {
+    fn team_messages_round_trip_within_the_leagues_limits(m in team_message()) {
         let bytes = m.encode().unwrap();
-        prop_assert!(bytes.len() <= TEAM_MESSAGE_MAX_BYTES);
+        // Without relayed sightings within the SPL's limit, with them within the HSL's.
+        if m.whistle.is_none_or(|w| w.relayed.is_empty()) {
+            prop_assert!(bytes.len() <= TEAM_MESSAGE_MAX_BYTES);
+        }
+        prop_assert!(bytes.len() <= League::Hsl2026.team_message_max_bytes());
         prop_assert_eq!(bytes.len(), m.encoded_len());
         prop_assert_eq!(TeamMessage::parse(&bytes), Ok(m));
     }
