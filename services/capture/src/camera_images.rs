@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use anyhow::Context as _;
 use image::RgbImage;
-use refsense_msgs::{FRAME_MAX_HEIGHT, FRAME_MAX_WIDTH, PixelFormat, monotonic_ns};
+use refsense_msgs::{PixelFormat, monotonic_ns};
 
 use crate::camera::{CameraNext, FrameSink, FrameSource, RawFrame};
 
@@ -46,17 +46,7 @@ pub fn load_frame_image(path: &Path) -> anyhow::Result<RgbImage> {
         .decode()
         .with_context(|| format!("{}: not a readable PNG/JPEG image", path.display()))?
         .to_rgb8();
-    let (w, h) = img.dimensions();
-    let s = (FRAME_MAX_WIDTH as f64 / f64::from(w))
-        .min(FRAME_MAX_HEIGHT as f64 / f64::from(h))
-        .min(1.0);
-    let nw = (((f64::from(w) * s) as u32) & !1).max(2);
-    let nh = ((f64::from(h) * s) as u32).max(1);
-    Ok(if (nw, nh) == (w, h) {
-        img
-    } else {
-        image::imageops::resize(&img, nw, nh, image::imageops::FilterType::Triangle)
-    })
+    Ok(crate::camera_formats::fit_to_frame(img))
 }
 
 #[derive(Debug)]

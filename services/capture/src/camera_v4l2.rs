@@ -1,10 +1,12 @@
-//! V4L2 capture (mmap streaming), YUYV at a set size and rate; re-opens the device on error.
+//! V4L2 capture (mmap streaming) in a set pixel format (YUYV on the NAO; UYVY, RGB3 or MJPG on
+//! other robots' cameras), size and rate; frames are decoded and fitted by
+//! [`crate::camera_formats::FrameDecoder`]; re-opens the device on error.
 
 use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context as _;
-use refsense_msgs::{PixelFormat, monotonic_ns};
+use refsense_msgs::monotonic_ns;
 use v4l::buffer::Type;
 use v4l::io::mmap::Stream;
 use v4l::io::traits::CaptureStream;
@@ -12,6 +14,7 @@ use v4l::video::Capture;
 use v4l::{Device, FourCC};
 
 use crate::camera::{CameraNext, FrameSink, FrameSource, RawFrame};
+use crate::camera_formats::{DeviceFormat, FrameDecoder};
 
 #[derive(Debug, Clone)]
 pub struct V4l2Config {
@@ -20,6 +23,8 @@ pub struct V4l2Config {
     pub width: u32,
     pub height: u32,
     pub fps: u32,
+    /// The pixel format asked of the device.
+    pub format: DeviceFormat,
 }
 
 struct Open {
@@ -36,6 +41,7 @@ pub struct V4l2Source {
     stream_id: u32,
     recovered: u64,
     backoff: Duration,
+    decoder: FrameDecoder,
 }
 
 impl core::fmt::Debug for V4l2Source {
@@ -57,13 +63,15 @@ fn open(config: &V4l2Config) -> anyhow::Result<Open> {
         .with_context(|| format!("{name}: VIDIOC_G_FMT"))?;
     fmt.width = config.width;
     fmt.height = config.height;
-    fmt.fourcc = FourCC::new(b"YUYV");
+    let want = FourCC::new(&config.format.fourcc());
+    fmt.fourcc = want;
     let fmt = device
         .set_format(&fmt)
         .with_context(|| format!("{name}: VIDIOC_S_FMT"))?;
     anyhow::ensure!(
-        fmt.fourcc == FourCC::new(b"YUYV"),
-        "{name}: the device gives {} instead of YUYV",
+        fmt.fourcc == want,
+        "{name}: the device gives {} instead of {want} (set --camera-fourcc to what it has: \
+         `v4l2-ctl --list-formats`)",
         fmt.fourcc
     );
     if let Err(e) = device.set_params(&v4l::video::capture::Parameters::with_fps(config.fps)) {
@@ -92,6 +100,7 @@ impl V4l2Source {
             stream_id: 1,
             recovered: 0,
             backoff: Duration::from_millis(100),
+            decoder: FrameDecoder::default(),
         })
     }
 }
@@ -126,12 +135,27 @@ impl FrameSource for V4l2Source {
                     now
                 };
                 let used = (meta.bytesused as usize).min(buf.len());
+                let frame = match self.decoder.decode(
+                    self.config.format,
+                    o.width,
+                    o.height,
+                    o.stride,
+                    &buf[..used],
+                ) {
+                    Ok(f) => f,
+                    Err(e) => {
+                        // A broken frame (a torn JPEG, a short buffer) is counted and dropped.
+                        self.recovered += 1;
+                        tracing::debug!(error = %format!("{e:#}"), "camera frame dropped");
+                        return Ok(CameraNext::Retry);
+                    }
+                };
                 sink(&RawFrame {
-                    width: o.width,
-                    height: o.height,
-                    format: PixelFormat::Yuyv,
-                    stride: o.stride,
-                    data: &buf[..used],
+                    width: frame.width,
+                    height: frame.height,
+                    format: frame.format,
+                    stride: frame.stride,
+                    data: frame.data,
                     capture_ns,
                     stream_id: self.stream_id,
                 })?;

@@ -5,6 +5,7 @@
 
 pub mod alsa_source;
 pub mod camera;
+pub mod camera_formats;
 pub mod camera_images;
 #[cfg(feature = "v4l2")]
 pub mod camera_v4l2;

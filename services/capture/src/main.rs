@@ -40,9 +40,12 @@ struct Args {
     /// Frames per chunk (at most 1024).
     #[arg(long, default_value_t = 1024)]
     frames: usize,
-    /// V4L2 camera device (NAO V6: /dev/video0 top, /dev/video1 bottom); YUYV.
+    /// V4L2 camera device (NAO V6: /dev/video0 top, /dev/video1 bottom).
     #[arg(long, conflicts_with = "images")]
     camera_device: Option<PathBuf>,
+    /// Pixel format asked of the camera device (NAO V6: yuyv; USB cameras often mjpg).
+    #[arg(long, value_enum, default_value = "yuyv")]
+    camera_fourcc: capture::camera_formats::DeviceFormat,
     #[arg(long, default_value_t = 640)]
     camera_width: u32,
     #[arg(long, default_value_t = 480)]
@@ -89,6 +92,7 @@ fn open_v4l2(device: PathBuf, args: &Args) -> anyhow::Result<OpenCamera> {
         width: args.camera_width,
         height: args.camera_height,
         fps: args.fps.round().max(1.0) as u32,
+        format: args.camera_fourcc,
     };
     Ok(Box::new(move || {
         Ok(Box::new(camera::V4l2Source::open(config)?) as Box<dyn camera::FrameSource>)
@@ -97,7 +101,7 @@ fn open_v4l2(device: PathBuf, args: &Args) -> anyhow::Result<OpenCamera> {
 
 #[cfg(not(feature = "v4l2"))]
 fn open_v4l2(device: PathBuf, args: &Args) -> anyhow::Result<OpenCamera> {
-    let _ = (args.camera_width, args.camera_height);
+    let _ = (args.camera_width, args.camera_height, args.camera_fourcc);
     anyhow::bail!(
         "--camera-device {}: this capture was built without V4L2 support; rebuild with \
          `cargo build -p capture --features v4l2` (needs libclang for the V4L2 bindings)",
