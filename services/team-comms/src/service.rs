@@ -388,18 +388,13 @@ impl TeamComms {
         if self.decider.is_overridden() {
             return;
         }
-        let mut rejected = false;
-        let agreement = self.whistle.agreement(
-            now_ns,
-            Some(&gc),
-            self.gc.active_mask(),
-            &mut self.stats,
-            &mut rejected,
-        );
-        if rejected {
+        let outcome =
+            self.whistle
+                .agreement(now_ns, Some(&gc), self.gc.active_mask(), &mut self.stats);
+        if outcome.rejected {
             self.outbox.whistle_rejected();
         }
-        let Some(a) = agreement else { return };
+        let Some(a) = outcome.agreement else { return };
         let (state, kind) = match gc.state {
             State::Set => (State::Playing, Override::KickOffWhistle),
             State::Playing => (State::Ready, Override::GoalWhistle),

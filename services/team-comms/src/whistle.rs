@@ -22,6 +22,15 @@ const STATE_WAIT_MS: u64 = 1_500;
 /// Relayed sightings kept at once (a handful per whistle; the oldest goes first).
 const MAX_RELAYED_KEPT: usize = 64;
 
+/// What [`WhistlePolicy::agreement`] found.
+#[derive(Debug, Clone, Copy)]
+pub struct AgreementOutcome {
+    /// The team's agreement on a whistle of our field, if there is one.
+    pub agreement: Option<Agreement>,
+    /// An agreement was found off our field (and forgotten) on the way.
+    pub rejected: bool,
+}
+
 /// A teammate's sighting that another robot relayed: where `player` heard the whistle at
 /// `time_ns` from. Used only to judge where a whistle was, never as `player`'s vote.
 #[derive(Debug, Clone, Copy)]
@@ -194,24 +203,26 @@ impl WhistlePolicy {
 
     /// The first agreement of the active robots whose bearings do not put it off our field,
     /// when a whistle matters now. An agreement that is off our field is forgotten (so a later
-    /// whistle, our referee's, can still agree); `rejected` tells the caller one was.
+    /// whistle, our referee's, can still agree), and the outcome says one was.
     pub fn agreement(
         &mut self,
         now_ns: u64,
         gc: Option<&GcView>,
         active_mask: u32,
         stats: &mut Stats,
-        rejected: &mut bool,
-    ) -> Option<Agreement> {
+    ) -> AgreementOutcome {
+        let mut outcome = AgreementOutcome {
+            agreement: None,
+            rejected: false,
+        };
         if !self.matters(gc, now_ns) {
-            return None;
+            return outcome;
         }
         self.consensus.expire(now_ns);
         let window = ms(self.config.window_ms);
         self.relayed
             .retain(|r| r.time_ns + window >= self.since_ns && r.time_ns + 2 * window >= now_ns);
-        loop {
-            let a = self.consensus.agreement(active_mask, self.since_ns)?;
+        while let Some(a) = self.consensus.agreement(active_mask, self.since_ns) {
             // The supporters' own sightings, and those relayed for active robots whose own
             // messages did not reach us (they do not vote, they only say where it was).
             let mut sightings = a.sightings();
@@ -227,7 +238,10 @@ impl WhistlePolicy {
                 }
             }
             match self.sources.judge_team(&sightings) {
-                WhistleVerdict::Ours => return Some(a),
+                WhistleVerdict::Ours => {
+                    outcome.agreement = Some(a);
+                    break;
+                }
                 WhistleVerdict::NotOurs(why) => {
                     stats.whistles_not_ours += 1;
                     tracing::info!(
@@ -236,10 +250,11 @@ impl WhistlePolicy {
                         "the team's bearings put the whistle off our field"
                     );
                     self.consensus.forget_agreement(&a);
-                    *rejected = true;
+                    outcome.rejected = true;
                 }
             }
         }
+        outcome
     }
 
     /// The team acted on agreement `a`: its detections (and late copies within
