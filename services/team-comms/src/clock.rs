@@ -6,7 +6,8 @@
 
 use refsense_spl::TimeReference;
 
-const NS_PER_MS: i64 = 1_000_000;
+/// `refsense_msgs::NS_PER_MS` as a signed number, for offsets.
+const NS_PER_MS: i64 = crate::time::NS_PER_MS as i64;
 /// A packet number wraps after 256 packets (128 s at 2 Hz): older arrivals are ambiguous.
 const MAX_REFERENCE_AGE_NS: u64 = 60_000_000_000;
 /// Without a packet this recent, messages refer to their send time instead.
@@ -98,7 +99,8 @@ fn add_ms(base_ns: u64, offset_ms: i32) -> u64 {
 mod tests {
     use super::*;
 
-    const MS: u64 = 1_000_000;
+    /// One millisecond in nanoseconds (the tests' time unit).
+    const MS: u64 = crate::time::NS_PER_MS;
 
     #[test]
     fn two_robots_with_different_clocks_agree_on_a_detection_time() {

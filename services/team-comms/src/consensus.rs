@@ -5,10 +5,10 @@
 use refsense_spl::field::Sighting;
 
 use crate::config::{WhistleConfig, WhistleMode};
+use crate::time::ms;
 
-const MS: u64 = 1_000_000;
 /// Detections older than this are forgotten.
-const KEEP_NS: u64 = 10_000 * MS;
+const KEEP_NS: u64 = 10_000 * crate::time::NS_PER_MS;
 /// Whistle detections kept at once.
 const MAX_DETECTIONS: usize = 256;
 
@@ -80,7 +80,7 @@ impl WhistleConsensus {
 
     /// Adds a detection (a repeated announcement of the same whistle replaces the earlier).
     pub fn add(&mut self, d: WhistleDetection) {
-        let window = self.config.window_ms * MS;
+        let window = ms(self.config.window_ms);
         if self.is_rejected(d.player, d.time_ns) {
             return;
         }
@@ -127,7 +127,7 @@ impl WhistleConsensus {
     /// Forgets the detections of an agreement's supporters within its window (a whistle that
     /// turned out not to be ours).
     pub fn forget_agreement(&mut self, a: &Agreement) {
-        let window = self.config.window_ms * MS;
+        let window = ms(self.config.window_ms);
         if self.rejected.len() >= MAX_REJECTED {
             self.rejected.remove(0);
         }
@@ -169,7 +169,7 @@ impl WhistleConsensus {
             .filter(|d| d.time_ns >= since_ns && active_mask & bit(d.player) != 0)
             .collect();
         ds.sort_by_key(|d| d.time_ns);
-        let window = self.config.window_ms * MS;
+        let window = ms(self.config.window_ms);
         for (i, first) in ds.iter().enumerate() {
             // Best detection per robot within the window starting at `first`.
             let mut best: [Option<&WhistleDetection>; 20] = [None; 20];
@@ -209,7 +209,7 @@ impl WhistleConsensus {
 
     /// Robots (mask) whose detections lie within the window around `t_ns`.
     pub fn support_near(&self, t_ns: u64, active_mask: u32) -> (u32, f32) {
-        let window = self.config.window_ms * MS;
+        let window = ms(self.config.window_ms);
         let mut best = [0f32; 20];
         let mut mask = 0;
         for d in &self.detections {
@@ -242,6 +242,8 @@ pub fn bit(p: u8) -> u32 {
 
 #[cfg(test)]
 mod tests {
+    /// One millisecond in nanoseconds (the tests' time unit).
+    const MS: u64 = crate::time::NS_PER_MS;
     use super::*;
 
     fn det(player: u8, t_ms: u64, confidence: f32, voted: u8, used: u8) -> WhistleDetection {
