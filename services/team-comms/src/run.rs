@@ -161,18 +161,18 @@ fn read_datagrams(
     }
 }
 
-/// Runs the service until SIGTERM/SIGINT.
-pub fn run(config: Config) -> Result<()> {
-    config
-        .validate()
-        .map_err(|e| anyhow::anyhow!(e))
-        .context("invalid configuration")?;
-    let player = config.player_number;
-    let team_bind = if config.network.team_bind.is_empty() {
-        format!("0.0.0.0:{}", config.team_port())
-    } else {
-        config.network.team_bind.clone()
-    };
+/// What the service listens on: the sockets and, unless `test.no_iceoryx`, the robot's own
+/// events (the waiter borrows all of them for the whole run).
+struct Inputs {
+    control: WaitableSocket,
+    team: WaitableSocket,
+    inject: Option<WaitableSocket>,
+    ports: Option<Ports>,
+}
+
+/// The sockets, subscribers and sinks of `config`, and the decision publisher.
+fn open(config: &Config) -> Result<(Inputs, Sinks, Option<Publisher<GameStateDecision>>)> {
+    let team_bind = team_bind(config);
     let destinations: Vec<SocketAddr> = if config.network.team_destinations.is_empty() {
         vec![SocketAddr::from(([255, 255, 255, 255], config.team_port()))]
     } else {
@@ -196,128 +196,175 @@ pub fn run(config: Config) -> Result<()> {
         Some(bind(&config.test.inject_bind, "inject port")?)
     };
     let sinks = Sinks {
-        player,
+        player: config.player_number,
         print: config.test.print_events,
         destinations,
         status_port: config.network.status_port,
         status_socket: UdpSocket::bind("0.0.0.0:0").context("failed to bind the status socket")?,
     };
+    let (ports, decisions) = if config.test.no_iceoryx {
+        (None, None)
+    } else {
+        let (p, d) = Ports::new(config.player_number)?;
+        (Some(p), Some(d))
+    };
+    let inputs = Inputs {
+        control,
+        team,
+        inject,
+        ports,
+    };
+    Ok((inputs, sinks, decisions))
+}
+
+fn team_bind(config: &Config) -> String {
+    if config.network.team_bind.is_empty() {
+        format!("0.0.0.0:{}", config.team_port())
+    } else {
+        config.network.team_bind.clone()
+    }
+}
+
+/// The service between wake-ups: the logic and where its outputs go.
+struct Service {
+    logic: TeamComms,
+    sinks: Sinks,
+    decisions: Option<Publisher<GameStateDecision>>,
+}
+
+impl Service {
+    /// One input into the logic, its output out; `header` is the latency header and arrival
+    /// of the iceoryx2 sample it came in, if it did.
+    fn process(
+        &mut self,
+        team: &UdpSocket,
+        t: u64,
+        input: Input<'_>,
+        header: Option<(Header, u64)>,
+    ) {
+        let out = self.logic.process(t, input);
+        self.sinks
+            .emit(&self.logic, team, self.decisions.as_mut(), header, out);
+    }
+
+    /// Everything that is ready on `inputs` (at most [`MAX_DATAGRAMS_PER_WAKE`] per socket).
+    fn read_ready(&mut self, inputs: &Inputs, loss: &mut Option<Loss>) {
+        let mut buf = [0u8; 2048];
+        let team = &inputs.team;
+        read_datagrams(&inputs.control, &mut buf, loss, |bytes, from, t| {
+            let from = from.ip();
+            self.process(team, t, Input::Control { bytes, from }, None);
+        });
+        read_datagrams(team, &mut buf, loss, |bytes, from, t| {
+            let from = from.ip();
+            self.process(team, t, Input::Team { bytes, from }, None);
+        });
+        if let Some(s) = &inputs.inject {
+            read_datagrams(s, &mut buf, &mut None, |line, _, t| {
+                let (input, header) = match injected_event(line, t) {
+                    Ok(Injection::Whistle(h, e)) => (Input::Whistle(e), Some((h, t))),
+                    Ok(Injection::Gesture(h, e)) => (Input::Gesture(e), Some((h, t))),
+                    Ok(Injection::Pose(p)) => (Input::Pose(p), None),
+                    Err(e) => {
+                        tracing::warn!(error = %format!("{e:#}"), "ignored injected line");
+                        return;
+                    }
+                };
+                self.process(team, t, input, header);
+            });
+        }
+        if let Some(p) = &inputs.ports {
+            // The robot's own events, each with the header of the sample it came in.
+            let own = std::iter::from_fn(|| {
+                let t = monotonic_ns();
+                p.whistles
+                    .receive()
+                    .map(|s| (Input::Whistle(*s.payload()), *s.header(), t))
+                    .or_else(|| {
+                        p.gestures
+                            .receive()
+                            .map(|s| (Input::Gesture(*s.payload()), *s.header(), t))
+                    })
+            });
+            for (input, header, t) in own {
+                self.process(team, t, input, Some((header, t)));
+            }
+            // Only the newest pose matters.
+            let mut newest = None;
+            while let Some(s) = p.poses.receive() {
+                newest = Some(*s.payload());
+            }
+            if let Some(pose) = newest {
+                self.process(team, monotonic_ns(), Input::Pose(pose), None);
+            }
+        }
+    }
+
+    fn stats_line(&self) -> serde_json::Value {
+        serde_json::json!({
+            "event": "stats", "player": self.sinks.player, "stats": self.logic.stats,
+            "budget_left": self.logic.budget_left(),
+        })
+    }
+}
+
+/// Runs the service until SIGTERM/SIGINT.
+pub fn run(config: Config) -> Result<()> {
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!(e))
+        .context("invalid configuration")?;
+    let (inputs, sinks, decisions) = open(&config)?;
     let mut loss = (config.test.rx_drop_probability > 0.0).then(|| {
         Loss::new(
             config.test.rx_drop_probability,
-            config.test.rx_drop_seed ^ u64::from(player),
+            config.test.rx_drop_seed ^ u64::from(config.player_number),
         )
     });
-    let (ports, mut decisions) = if config.test.no_iceoryx {
-        (None, None)
-    } else {
-        let (p, d) = Ports::new(player)?;
-        (Some(p), Some(d))
-    };
-
     let waiter = Waiter::new().context("failed to create the wait set")?;
     let mut attachments = vec![
-        waiter.attach_socket(&control)?,
-        waiter.attach_socket(&team)?,
+        waiter.attach_socket(&inputs.control)?,
+        waiter.attach_socket(&inputs.team)?,
     ];
-    if let Some(s) = &inject {
+    if let Some(s) = &inputs.inject {
         attachments.push(waiter.attach_socket(s)?);
     }
-    if let Some(p) = &ports {
+    if let Some(p) = &inputs.ports {
         attachments.push(waiter.attach(&p.whistles)?);
         attachments.push(waiter.attach(&p.gestures)?);
         attachments.push(waiter.attach(&p.poses)?);
     }
-
     tracing::info!(
+        league = %config.league,
         team = config.team_number,
-        player,
+        player = config.player_number,
         control = %config.network.control_bind,
-        team_port = %team_bind,
+        team_port = %team_bind(&config),
         "team-comms running"
     );
     let stats_every_ns = config.test.stats_interval_ms.saturating_mul(NS_PER_MS);
     let mut next_stats_ns = 0;
-    let mut logic = TeamComms::new(config);
-    let stats_line = |logic: &TeamComms| {
-        serde_json::json!({
-            "event": "stats", "player": player, "stats": logic.stats,
-            "budget_left": logic.budget_left(),
-        })
+    let mut service = Service {
+        logic: TeamComms::new(config),
+        sinks,
+        decisions,
     };
-    let mut buf = [0u8; 2048];
     loop {
         let now = monotonic_ns();
-        if sinks.print && stats_every_ns > 0 && now >= next_stats_ns {
-            print_line(&stats_line(&logic));
+        if service.sinks.print && stats_every_ns > 0 && now >= next_stats_ns {
+            print_line(&service.stats_line());
             next_stats_ns = now + stats_every_ns;
         }
-        let timeout =
-            Duration::from_nanos(logic.next_deadline_ns(now).saturating_sub(now)).min(MAX_WAIT);
+        let deadline = service.logic.next_deadline_ns(now);
+        let timeout = Duration::from_nanos(deadline.saturating_sub(now)).min(MAX_WAIT);
         match waiter.wait(timeout)? {
             Wake::Shutdown => break,
-            Wake::Timeout => {
-                let out = logic.process(monotonic_ns(), Input::Tick);
-                sinks.emit(&logic, &team, decisions.as_mut(), None, out);
-            }
-            Wake::Ready(_) => {
-                read_datagrams(&control, &mut buf, &mut loss, |bytes, from, t| {
-                    let from = from.ip();
-                    let out = logic.process(t, Input::Control { bytes, from });
-                    sinks.emit(&logic, &team, decisions.as_mut(), None, out);
-                });
-                read_datagrams(&team, &mut buf, &mut loss, |bytes, from, t| {
-                    let from = from.ip();
-                    let out = logic.process(t, Input::Team { bytes, from });
-                    sinks.emit(&logic, &team, decisions.as_mut(), None, out);
-                });
-                if let Some(s) = &inject {
-                    read_datagrams(s, &mut buf, &mut None, |line, _, t| {
-                        let (input, header) = match injected_event(line, t) {
-                            Ok(Injection::Whistle(h, e)) => (Input::Whistle(e), Some((h, t))),
-                            Ok(Injection::Gesture(h, e)) => (Input::Gesture(e), Some((h, t))),
-                            Ok(Injection::Pose(p)) => (Input::Pose(p), None),
-                            Err(e) => {
-                                tracing::warn!(error = %format!("{e:#}"), "ignored injected line");
-                                return;
-                            }
-                        };
-                        let out = logic.process(t, input);
-                        sinks.emit(&logic, &team, decisions.as_mut(), header, out);
-                    });
-                }
-                if let Some(p) = &ports {
-                    // The robot's own events, each with the header of the sample it came in.
-                    let own = std::iter::from_fn(|| {
-                        let t = monotonic_ns();
-                        p.whistles
-                            .receive()
-                            .map(|s| (Input::Whistle(*s.payload()), *s.header(), t))
-                            .or_else(|| {
-                                p.gestures
-                                    .receive()
-                                    .map(|s| (Input::Gesture(*s.payload()), *s.header(), t))
-                            })
-                    });
-                    for (input, header, t) in own {
-                        let out = logic.process(t, input);
-                        sinks.emit(&logic, &team, decisions.as_mut(), Some((header, t)), out);
-                    }
-                    // Only the newest pose matters.
-                    let mut newest = None;
-                    while let Some(s) = p.poses.receive() {
-                        newest = Some(*s.payload());
-                    }
-                    if let Some(pose) = newest {
-                        let out = logic.process(monotonic_ns(), Input::Pose(pose));
-                        sinks.emit(&logic, &team, decisions.as_mut(), None, out);
-                    }
-                }
-            }
+            Wake::Timeout => service.process(&inputs.team, monotonic_ns(), Input::Tick, None),
+            Wake::Ready(_) => service.read_ready(&inputs, &mut loss),
         }
     }
     drop(attachments);
-    if let Some(p) = &ports
+    if let Some(p) = &inputs.ports
         && p.whistles.lost() + p.gestures.lost() > 0
     {
         tracing::warn!(
@@ -326,9 +373,9 @@ pub fn run(config: Config) -> Result<()> {
             "events lost to subscriber overflow"
         );
     }
-    if sinks.print {
-        print_line(&stats_line(&logic));
+    if service.sinks.print {
+        print_line(&service.stats_line());
     }
-    tracing::info!(stats = ?logic.stats, "team-comms stopped");
+    tracing::info!(stats = ?service.logic.stats, "team-comms stopped");
     Ok(())
 }
