@@ -190,14 +190,7 @@ fn inject(robot: &Robot, line: &str) {
 
 /// The latest decided state of a robot.
 fn state_of(robot: &Robot) -> Option<String> {
-    robot
-        .events
-        .lock()
-        .unwrap()
-        .iter()
-        .rev()
-        .find(|e| e["event"] == "decision")
-        .map(|e| e["state"].as_str().unwrap_or("?").to_string())
+    decision_of(robot).map(|d| d["state"].as_str().unwrap_or("?").to_string())
 }
 
 fn wait_until(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) -> bool {

@@ -6,9 +6,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use refsense_spl::{
-    ControlError, ControlKind, League, StatusPacket, parse_control, parse_control_any,
-};
+use refsense_spl::{ControlError, ControlKind, League, parse_control, parse_control_any};
 
 const SPL: League = League::Spl2025;
 
@@ -140,21 +138,5 @@ fn status_packet_is_byte_identical_to_the_gamecontrollers() {
         return;
     };
     let (_, line) = manifest(&dir);
-    let pose = list(value(&line, "pose"));
-    let ball = list(value(&line, "ball"));
-    let built = StatusPacket {
-        player_number: num(&line, "player"),
-        team_number: num(&line, "team"),
-        fallen: num(&line, "fallen"),
-        pose: [pose[0] as f32, pose[1] as f32, pose[2] as f32],
-        ball_age_s: num(&line, "ballAge"),
-        ball_mm: [ball[0] as f32, ball[1] as f32],
-    };
-    assert_eq!(
-        (built.player_number, built.team_number, built.fallen),
-        (3, 24, false)
-    );
-    let official = std::fs::read(dir.join("status_p3_t24.bin")).expect("status packet readable");
-    assert_eq!(built.encode().unwrap().as_slice(), official.as_slice());
-    assert_eq!(StatusPacket::parse(&official), Ok(built));
+    common::check_status_packet(&dir, &line);
 }

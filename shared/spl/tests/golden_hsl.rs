@@ -11,8 +11,8 @@ use common::{golden_dir, list, num, value};
 use std::path::Path;
 
 use refsense_spl::{
-    ControlError, ControlKind, ControlPacket, Division, League, Penalty, StatusPacket, Variant,
-    parse_control, parse_control_any,
+    ControlError, ControlKind, ControlPacket, Division, League, Penalty, Variant, parse_control,
+    parse_control_any,
 };
 
 const HSL: League = League::Hsl2026;
@@ -226,21 +226,5 @@ fn hsl_status_packet_is_byte_identical_to_the_gamecontrollers() {
     let line = manifest(&dir)
         .status
         .expect("manifest describes status_p3_t24");
-    let pose = list(value(&line, "pose"));
-    let ball = list(value(&line, "ball"));
-    let built = StatusPacket {
-        player_number: num(&line, "player"),
-        team_number: num(&line, "team"),
-        fallen: num(&line, "fallen"),
-        pose: [pose[0] as f32, pose[1] as f32, pose[2] as f32],
-        ball_age_s: num(&line, "ballAge"),
-        ball_mm: [ball[0] as f32, ball[1] as f32],
-    };
-    assert_eq!(
-        (built.player_number, built.team_number, built.fallen),
-        (3, 24, false)
-    );
-    let official = std::fs::read(dir.join("status_p3_t24.bin")).expect("status packet readable");
-    assert_eq!(built.encode().unwrap().as_slice(), official.as_slice());
-    assert_eq!(StatusPacket::parse(&official), Ok(built));
+    common::check_status_packet(&dir, &line);
 }

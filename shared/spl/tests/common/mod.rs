@@ -50,3 +50,27 @@ where
 {
     value(text, key).parse().expect("number in manifest")
 }
+
+/// The status packet a MANIFEST's `status_p3_t24` line describes, built by refsense, checked
+/// byte for byte against the GameController's `status_p3_t24.bin` in `dir` (both leagues send
+/// the same `RGrt` v4).
+pub fn check_status_packet(dir: &Path, line: &str) {
+    use refsense_spl::StatusPacket;
+    let pose = list(value(line, "pose"));
+    let ball = list(value(line, "ball"));
+    let built = StatusPacket {
+        player_number: num(line, "player"),
+        team_number: num(line, "team"),
+        fallen: num(line, "fallen"),
+        pose: [pose[0] as f32, pose[1] as f32, pose[2] as f32],
+        ball_age_s: num(line, "ballAge"),
+        ball_mm: [ball[0] as f32, ball[1] as f32],
+    };
+    assert_eq!(
+        (built.player_number, built.team_number, built.fallen),
+        (3, 24, false)
+    );
+    let official = std::fs::read(dir.join("status_p3_t24.bin")).expect("status packet readable");
+    assert_eq!(built.encode().unwrap().as_slice(), official.as_slice());
+    assert_eq!(StatusPacket::parse(&official), Ok(built));
+}
