@@ -10,7 +10,7 @@ use team_comms::Config;
 #[derive(Debug, Parser)]
 #[command(
     version,
-    about = "SPL GameController and team communication for one robot"
+    about = "GameController (SPL 2025, HSL 2026) and team communication for one robot"
 )]
 struct Cli {
     #[command(subcommand)]
