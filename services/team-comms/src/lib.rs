@@ -1,8 +1,8 @@
 //! team-comms: the GameController (SPL 2025 or HSL 2026, `league`) and team communication for
-//! one robot. The logic is
-//! [`TeamComms`], a plain struct driven by [`TeamComms::process`] that routes each input to
-//! the policy owning it (`gc`, `whistle`, `gesture`, `outbox`, `decision`, `pose`); `run`
-//! wires it to UDP and iceoryx2, `decode` prints packets as JSON.
+//! one robot. The logic is [`TeamComms`], a plain struct driven by [`TeamComms::process`] that
+//! routes each input to the policy owning it (`gc`, `whistle`, `gesture`, `outbox`,
+//! `decision`, `pose`; `league` says what the league changes); `run` wires it to UDP and
+//! iceoryx2, `decode` prints packets as JSON.
 
 pub mod budget;
 pub mod clock;
