@@ -19,7 +19,10 @@ export CARGO_TERM_COLOR="${CARGO_TERM_COLOR:-never}"
 
 # --- system packages: ALSA (link), libclang (bindgen of the V4L2 bindings), pkg-config --------
 need=()
-dpkg -s libasound2-dev >/dev/null 2>&1 || need+=(libasound2-dev)
+# The host architecture's package: with another architecture's copy installed too (the arm64
+# build's multiarch ALSA), a bare `dpkg -s libasound2-dev` is ambiguous and fails.
+ARCH="$(dpkg --print-architecture)"
+dpkg -s "libasound2-dev:$ARCH" >/dev/null 2>&1 || need+=(libasound2-dev)
 dpkg -s libclang-dev >/dev/null 2>&1 || need+=(libclang-dev)
 command -v pkg-config >/dev/null 2>&1 || need+=(pkg-config)
 command -v python3 >/dev/null 2>&1 || need+=(python3 python3-venv)

@@ -5,9 +5,12 @@
 # kernel's UAPI headers (linux/videodev2.h). Idempotent; quiet when all is there.
 set -euo pipefail
 need=()
-dpkg -s libasound2-dev >/dev/null 2>&1 || need+=(libasound2-dev)
+# The host architecture's package: with another architecture's copy installed too (the arm64
+# build's multiarch ALSA), a bare `dpkg -s libasound2-dev` is ambiguous and fails.
+ARCH="$(dpkg --print-architecture)"
+dpkg -s "libasound2-dev:$ARCH" >/dev/null 2>&1 || need+=(libasound2-dev)
 dpkg -s libclang-dev >/dev/null 2>&1 || need+=(libclang-dev)
-dpkg -s linux-libc-dev >/dev/null 2>&1 || need+=(linux-libc-dev)
+dpkg -s "linux-libc-dev:$ARCH" >/dev/null 2>&1 || need+=(linux-libc-dev)
 command -v pkg-config >/dev/null 2>&1 || need+=(pkg-config)
 if [ ${#need[@]} -gt 0 ]; then
   echo "setup: installing ${need[*]}" >&2
