@@ -7,7 +7,7 @@ use alsa::pcm::{Access, Format, HwParams, PCM};
 use alsa::{Direction, ValueOr};
 use refsense_msgs::{AUDIO_MAX_FRAMES, SampleFormat, monotonic_ns};
 
-use crate::{AudioSource, Block, Next};
+use crate::{AudioSource, Block, BlockSink, Poll};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum AlsaFormat {
@@ -104,14 +104,14 @@ impl AlsaSource {
 }
 
 impl AudioSource for AlsaSource {
-    fn next(&mut self) -> anyhow::Result<Next> {
+    fn next(&mut self, sink: &mut BlockSink<'_>) -> anyhow::Result<Poll> {
         let Some(open) = self.open.as_ref() else {
             std::thread::sleep(self.backoff);
             self.backoff = (self.backoff * 2).min(Duration::from_secs(2));
             if let Err(e) = self.reopen() {
                 tracing::warn!(error = %e, "microphone still unavailable");
             }
-            return Ok(Next::Retry);
+            return Ok(Poll::Retry);
         };
         let channels = self.config.channels as usize;
         let frames = self.config.period_frames.min(AUDIO_MAX_FRAMES);
@@ -144,7 +144,7 @@ impl AudioSource for AlsaSource {
                     self.stream_id += 1;
                     self.first_frame = 0;
                 }
-                return Ok(Next::Retry);
+                return Ok(Poll::Retry);
             }
         };
         // The last frame just arrived; the first was captured n frames earlier (plus the
@@ -177,7 +177,8 @@ impl AudioSource for AlsaSource {
             channels: planar,
         };
         self.first_frame += n as u64;
-        Ok(Next::Block(block))
+        sink(&block)?;
+        Ok(Poll::Delivered)
     }
 
     fn recovered_errors(&self) -> u64 {

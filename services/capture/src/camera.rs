@@ -3,10 +3,11 @@
 //! shared-memory `CameraFrame` (no intermediate frame copy). The camera loop runs in its own
 //! thread with its own iceoryx2 node, so one capture process serves audio and camera.
 
-use std::time::Duration;
 
 use refsense_msgs::{CameraFrame, FRAME_MAX_BYTES, Header, PixelFormat, Stage, monotonic_ns};
 use refsense_transport::Transport;
+
+pub use crate::Poll;
 
 pub use crate::camera_images::ImageSource;
 #[cfg(feature = "v4l2")]
@@ -28,24 +29,11 @@ pub struct RawFrame<'a> {
     pub stream_id: u32,
 }
 
-/// What a source did when asked for a frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum CameraNext {
-    /// A frame went to the sink.
-    Frame,
-    /// The next frame is due in this long (replay pacing).
-    Wait(Duration),
-    /// Nothing now (device recovering); ask again.
-    Retry,
-    /// The input ended (last image, no looping).
-    End,
-}
-
 /// Sink a source hands its frame to.
 pub type FrameSink<'s> = dyn FnMut(&RawFrame<'_>) -> anyhow::Result<()> + 's;
 
 pub trait FrameSource {
-    fn next(&mut self, sink: &mut FrameSink<'_>) -> anyhow::Result<CameraNext>;
+    fn next(&mut self, sink: &mut FrameSink<'_>) -> anyhow::Result<Poll>;
     /// Errors the source recovered from (device re-opens, unreadable images skipped).
     fn recovered_errors(&self) -> u64 {
         0
@@ -172,13 +160,13 @@ pub fn run_camera(
             Ok(())
         };
         match source.next(&mut sink)? {
-            CameraNext::Frame | CameraNext::Retry => {}
-            CameraNext::Wait(d) => {
+            Poll::Delivered | Poll::Retry => {}
+            Poll::Wait(d) => {
                 if transport.sleep(d).is_break() {
                     break;
                 }
             }
-            CameraNext::End => {
+            Poll::End => {
                 tracing::info!(frames = publisher.published(), "end of camera input");
                 break;
             }
@@ -294,15 +282,15 @@ mod tests {
                 .unwrap();
             results.push(r);
             match r {
-                CameraNext::End => break,
-                CameraNext::Wait(d) => std::thread::sleep(d),
+                Poll::End => break,
+                Poll::Wait(d) => std::thread::sleep(d),
                 _ => {}
             }
         }
         // 700x300 scaled to fit 640x480 with an even width.
         assert_eq!(sizes, vec![(640, 274)]);
         assert_eq!(src.recovered_errors(), 1);
-        assert_eq!(results.last(), Some(&CameraNext::End));
+        assert_eq!(results.last(), Some(&Poll::End));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -7,7 +7,8 @@ use anyhow::Context as _;
 use image::RgbImage;
 use refsense_msgs::{PixelFormat, monotonic_ns};
 
-use crate::camera::{CameraNext, FrameSink, FrameSource, RawFrame};
+use crate::Poll;
+use crate::camera::{FrameSink, FrameSource, RawFrame};
 
 /// The image files named by `paths`: files as given, directories' `*.png`/`*.jpg`/`*.jpeg`
 /// sorted by name.
@@ -77,10 +78,10 @@ impl ImageSource {
 }
 
 impl FrameSource for ImageSource {
-    fn next(&mut self, sink: &mut FrameSink<'_>) -> anyhow::Result<CameraNext> {
+    fn next(&mut self, sink: &mut FrameSink<'_>) -> anyhow::Result<Poll> {
         if self.index == self.files.len() {
             if !self.looping {
-                return Ok(CameraNext::End);
+                return Ok(Poll::End);
             }
             self.index = 0;
             self.stream_id = self.stream_id.wrapping_add(1);
@@ -88,7 +89,7 @@ impl FrameSource for ImageSource {
         let now = monotonic_ns();
         let due = *self.next_due_ns.get_or_insert(now);
         if now < due {
-            return Ok(CameraNext::Wait(Duration::from_nanos(due - now)));
+            return Ok(Poll::Wait(Duration::from_nanos(due - now)));
         }
         // Late by more than a frame (a slow decode): do not burst to catch up.
         self.next_due_ns = Some(due.max(now.saturating_sub(self.period_ns)) + self.period_ns);
@@ -101,7 +102,7 @@ impl FrameSource for ImageSource {
                 tracing::warn!(error = %format!("{e:#}"), "image skipped");
                 self.skipped += 1;
                 self.stream_id = self.stream_id.wrapping_add(1);
-                return Ok(CameraNext::Retry);
+                return Ok(Poll::Retry);
             }
         };
         sink(&RawFrame {
@@ -113,7 +114,7 @@ impl FrameSource for ImageSource {
             capture_ns: monotonic_ns(),
             stream_id: self.stream_id,
         })?;
-        Ok(CameraNext::Frame)
+        Ok(Poll::Delivered)
     }
 
     fn recovered_errors(&self) -> u64 {

@@ -13,7 +13,8 @@ use v4l::io::traits::CaptureStream;
 use v4l::video::Capture;
 use v4l::{Device, FourCC};
 
-use crate::camera::{CameraNext, FrameSink, FrameSource, RawFrame};
+use crate::Poll;
+use crate::camera::{FrameSink, FrameSource, RawFrame};
 use crate::camera_formats::{DeviceFormat, FrameDecoder};
 
 #[derive(Debug, Clone)]
@@ -106,20 +107,20 @@ impl V4l2Source {
 }
 
 impl FrameSource for V4l2Source {
-    fn next(&mut self, sink: &mut FrameSink<'_>) -> anyhow::Result<CameraNext> {
+    fn next(&mut self, sink: &mut FrameSink<'_>) -> anyhow::Result<Poll> {
         let Some(o) = self.open.as_mut() else {
             match open(&self.config) {
                 Ok(o) => {
                     self.open = Some(o);
                     self.stream_id = self.stream_id.wrapping_add(1);
                     self.backoff = Duration::from_millis(100);
-                    return Ok(CameraNext::Retry);
+                    return Ok(Poll::Retry);
                 }
                 Err(e) => {
                     tracing::warn!(error = %format!("{e:#}"), "camera re-open failed");
                     let wait = self.backoff;
                     self.backoff = (self.backoff * 2).min(Duration::from_secs(2));
-                    return Ok(CameraNext::Wait(wait));
+                    return Ok(Poll::Wait(wait));
                 }
             }
         };
@@ -147,7 +148,7 @@ impl FrameSource for V4l2Source {
                         // A broken frame (a torn JPEG, a short buffer) is counted and dropped.
                         self.recovered += 1;
                         tracing::debug!(error = %format!("{e:#}"), "camera frame dropped");
-                        return Ok(CameraNext::Retry);
+                        return Ok(Poll::Retry);
                     }
                 };
                 sink(&RawFrame {
@@ -159,13 +160,13 @@ impl FrameSource for V4l2Source {
                     capture_ns,
                     stream_id: self.stream_id,
                 })?;
-                Ok(CameraNext::Frame)
+                Ok(Poll::Delivered)
             }
             Err(e) => {
                 tracing::warn!(device = %self.config.device.display(), error = %e, "camera error; re-opening");
                 self.open = None;
                 self.recovered += 1;
-                Ok(CameraNext::Wait(self.backoff))
+                Ok(Poll::Wait(self.backoff))
             }
         }
     }

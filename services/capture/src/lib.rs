@@ -48,19 +48,26 @@ impl Block {
     }
 }
 
-/// What a source says when asked for the next block.
-#[derive(Debug)]
-pub enum Next {
-    Block(Block),
-    /// Nothing now (device recovering); ask again.
+/// What a source did when asked for its next block or frame: audio and camera sources have
+/// one shape (`next(sink) -> Poll`, `recovered_errors`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Poll {
+    /// A block or frame went to the sink.
+    Delivered,
+    /// The next one is due in this long (replay pacing).
+    Wait(std::time::Duration),
+    /// Nothing now (device recovering, a file looped, a broken frame dropped); ask again.
     Retry,
-    /// The stream ended (end of file without looping).
+    /// The input ended (end of file or last image, without looping).
     End,
 }
 
+/// Sink an audio source hands its block to.
+pub type BlockSink<'s> = dyn FnMut(&Block) -> anyhow::Result<()> + 's;
+
 /// A source of audio blocks. Blocks hold at most [`AUDIO_MAX_FRAMES`] frames.
 pub trait AudioSource {
-    fn next(&mut self) -> anyhow::Result<Next>;
+    fn next(&mut self, sink: &mut BlockSink<'_>) -> anyhow::Result<Poll>;
     /// Errors the source recovered from (overruns, device re-opens).
     fn recovered_errors(&self) -> u64 {
         0

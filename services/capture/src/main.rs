@@ -10,7 +10,7 @@ use refsense_transport::Transport;
 
 use capture::alsa_source::{AlsaConfig, AlsaFormat, AlsaSource};
 use capture::wav_source::WavSource;
-use capture::{AudioSource, Next, Pace};
+use capture::{AudioSource, Pace, Poll};
 use capture::{camera, camera_images};
 
 #[derive(Debug, Parser)]
@@ -156,16 +156,22 @@ fn main() -> anyhow::Result<()> {
             let handle = camera.take().expect("checked above");
             join_camera(handle)?;
         }
-        match source.next().context("audio source failed")? {
-            Next::Block(block) => {
-                let received_ns = monotonic_ns();
-                let header = Header::captured(block.capture_ns, block.stream_id);
-                publisher.publish(header, Stage::AudioCapture, received_ns, |chunk| {
-                    block.write_into(chunk)
-                })?;
+        let mut sink = |block: &capture::Block| -> anyhow::Result<()> {
+            let received_ns = monotonic_ns();
+            let header = Header::captured(block.capture_ns, block.stream_id);
+            publisher.publish(header, Stage::AudioCapture, received_ns, |chunk| {
+                block.write_into(chunk)
+            })?;
+            Ok(())
+        };
+        match source.next(&mut sink).context("audio source failed")? {
+            Poll::Delivered | Poll::Retry => {}
+            Poll::Wait(d) => {
+                if transport.sleep(d).is_break() {
+                    break;
+                }
             }
-            Next::Retry => {}
-            Next::End => {
+            Poll::End => {
                 tracing::info!(chunks = publisher.published(), "end of input");
                 break;
             }

@@ -7,7 +7,7 @@ use anyhow::Context as _;
 use refsense_dsp::wav::{Format, WavStream};
 use refsense_msgs::{AUDIO_MAX_FRAMES, SampleFormat, monotonic_ns};
 
-use crate::{AudioSource, Block, Next, Pace};
+use crate::{AudioSource, Block, BlockSink, Pace, Poll};
 
 #[derive(Debug)]
 pub struct WavSource {
@@ -58,13 +58,13 @@ impl WavSource {
 }
 
 impl AudioSource for WavSource {
-    fn next(&mut self) -> anyhow::Result<Next> {
+    fn next(&mut self, sink: &mut BlockSink<'_>) -> anyhow::Result<Poll> {
         let n = self
             .stream
             .read_chunk(self.frames_per_block, &mut self.buf)?;
         if n == 0 {
             if !self.looping {
-                return Ok(Next::End);
+                return Ok(Poll::End);
             }
             // Same file again as a new stream, continuing the clock without a jump (the end
             // time is taken at the old stream's rate: the file may have been replaced).
@@ -77,7 +77,7 @@ impl AudioSource for WavSource {
             self.start_ns = end_ns;
             self.first_frame = 0;
             self.stream_id += 1;
-            return Ok(Next::Retry);
+            return Ok(Poll::Retry);
         }
         let capture_ns = self.frame_time_ns(self.first_frame);
         if self.pace == Pace::Realtime {
@@ -102,6 +102,7 @@ impl AudioSource for WavSource {
             channels: self.buf.clone(),
         };
         self.first_frame += n as u64;
-        Ok(Next::Block(block))
+        sink(&block)?;
+        Ok(Poll::Delivered)
     }
 }

@@ -52,9 +52,9 @@ enum Injected {
         #[serde(default)]
         age_ms: u64,
         confidence: f32,
-        #[serde(default = "four")]
+        #[serde(default = "all_four_channels")]
         channels_voted: u8,
-        #[serde(default = "four")]
+        #[serde(default = "all_four_channels")]
         channels_used: u8,
         /// Head-frame direction, degrees counter-clockwise; absent = no direction.
         #[serde(default)]
@@ -80,7 +80,7 @@ enum Injected {
     },
 }
 
-fn four() -> u8 {
+fn all_four_channels() -> u8 {
     4
 }
 
