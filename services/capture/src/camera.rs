@@ -3,7 +3,6 @@
 //! shared-memory `CameraFrame` (no intermediate frame copy). The camera loop runs in its own
 //! thread with its own iceoryx2 node, so one capture process serves audio and camera.
 
-
 use refsense_msgs::{CameraFrame, FRAME_MAX_BYTES, Header, PixelFormat, Stage, monotonic_ns};
 use refsense_transport::Transport;
 
