@@ -49,14 +49,9 @@ enum Command {
         bin_dir: Option<PathBuf>,
         /// The league the demo's team and GameController play in: `spl-2025` (v18 packets) or
         /// `hsl-2026` (v19 packets, the kick-off hidden for 10 s).
-        #[arg(long, default_value = "spl-2025", value_parser = parse_league)]
+        #[arg(long, default_value = "spl-2025")]
         league: refsense_spl::League,
     },
-}
-
-fn parse_league(name: &str) -> Result<refsense_spl::League, String> {
-    refsense_spl::League::from_name(name)
-        .ok_or_else(|| format!("unknown league {name:?}, expected spl-2025 or hsl-2026"))
 }
 
 fn main() -> std::process::ExitCode {

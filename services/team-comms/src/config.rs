@@ -406,14 +406,9 @@ fn merge(base: &mut toml::Table, over: toml::Table) {
 }
 
 fn league_by_name<'de, D: serde::Deserializer<'de>>(d: D) -> Result<League, D::Error> {
-    let name = String::deserialize(d)?;
-    League::from_name(&name).ok_or_else(|| {
-        let known: Vec<&str> = League::ALL.iter().map(|l| l.name()).collect();
-        serde::de::Error::custom(format!(
-            "unknown league {name:?}, expected one of {}",
-            known.join(", ")
-        ))
-    })
+    String::deserialize(d)?
+        .parse()
+        .map_err(serde::de::Error::custom)
 }
 
 #[cfg(test)]

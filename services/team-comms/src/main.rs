@@ -25,7 +25,7 @@ enum Command {
         files: Vec<PathBuf>,
         /// Read control packets only in this league's layout (`spl-2025`, `hsl-2026`); by
         /// default each in the layout its version names.
-        #[arg(long, value_parser = parse_league)]
+        #[arg(long)]
         league: Option<refsense_spl::League>,
     },
     /// Run the service.
@@ -39,7 +39,7 @@ enum Command {
         player: Option<u8>,
         /// The league (`spl-2025`, `hsl-2026`), replacing the config file's `league` (and the
         /// defaults it brings).
-        #[arg(long, value_parser = parse_league)]
+        #[arg(long)]
         league: Option<refsense_spl::League>,
         /// Address to receive control packets on (default 0.0.0.0:3838).
         #[arg(long)]
@@ -102,11 +102,6 @@ fn load(
             .with_context(|| format!("invalid config {}", p.display()))?;
     }
     Ok(config)
-}
-
-fn parse_league(name: &str) -> Result<refsense_spl::League, String> {
-    refsense_spl::League::from_name(name)
-        .ok_or_else(|| format!("unknown league {name:?}, expected spl-2025 or hsl-2026"))
 }
 
 fn decode(files: &[PathBuf], league: Option<refsense_spl::League>) -> ExitCode {

@@ -112,6 +112,22 @@ impl League {
     }
 }
 
+/// A league name that is none of [`League::ALL`]'s.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown league {got:?}, expected one of spl-2025, hsl-2026")]
+pub struct UnknownLeague {
+    pub got: String,
+}
+
+impl core::str::FromStr for League {
+    type Err = UnknownLeague;
+
+    /// The league of a name (configs, command lines).
+    fn from_str(name: &str) -> Result<League, UnknownLeague> {
+        League::from_name(name).ok_or_else(|| UnknownLeague { got: name.into() })
+    }
+}
+
 impl core::fmt::Display for League {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.write_str(self.name())
@@ -129,6 +145,10 @@ mod tests {
             assert_eq!(League::from_control_version(l.control_version()), Some(l));
         }
         assert_eq!(League::from_name("spl"), None);
+        let e = "spl".parse::<League>().unwrap_err().to_string();
+        for l in League::ALL {
+            assert!(e.contains(l.name()), "{e}");
+        }
         assert_eq!(League::from_control_version(20), None);
     }
 }

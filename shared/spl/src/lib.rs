@@ -19,7 +19,7 @@ pub use control::{
     MONITOR_HEADER, Penalty, PlayerInfo, SetPlay, State, TeamColour, TeamInfo, Variant,
     control_league, parse_control, parse_control_any,
 };
-pub use league::League;
+pub use league::{League, UnknownLeague};
 pub use status::{STATUS_HEADER, STATUS_PACKET_SIZE, STATUS_VERSION, StatusError, StatusPacket};
 pub use team::{
     GestureAnnouncement, GestureKind, MAX_RELAYED, Relayed, RelayedSighting, RobotStatus,
