@@ -57,10 +57,6 @@ pub struct TeamView<'a> {
     pub clock: &'a CommonClock,
 }
 
-/// The largest message with every relayed sighting (`TeamMessage::largest_in`): leagues whose
-/// limit is below it (the SPL's 128 bytes) never relay.
-const RELAYED_MESSAGE_BYTES: usize = 216;
-
 #[derive(Debug)]
 pub struct Outbox {
     config: BudgetConfig,
@@ -265,7 +261,9 @@ impl Outbox {
         // Where the league's size limit has the room (HSL), a whistle announcement also carries
         // where the teammates heard it from, for robots that lost their messages.
         let relayed = match whistle.map(|s| s.what) {
-            Some(Announcement::Whistle(d)) if self.max_bytes >= RELAYED_MESSAGE_BYTES => {
+            Some(Announcement::Whistle(d))
+                if self.max_bytes >= refsense_spl::MAX_RELAYED_MESSAGE_BYTES =>
+            {
                 team.whistle.relayable(d.time_ns)
             }
             _ => Relayed::default(),

@@ -381,13 +381,6 @@ pub fn parse_control(bytes: &[u8], league: League) -> Result<ControlPacket, Cont
     }
 }
 
-/// The league a control packet's version and length say it is from (for tools that read
-/// packets of either league, such as `team-comms decode`; a robot parses its own league's).
-pub fn control_league(bytes: &[u8]) -> Option<League> {
-    let league = League::from_control_version(*bytes.get(4)?)?;
-    (bytes.len() == league.control_packet_size()).then_some(league)
-}
-
 /// Parses a packet for robots (`RGme`) or a monitor packet (`RGTD`) of `league`, telling which
 /// in `kind`. For tools (`team-comms decode`) and tests, never for a robot's decisions.
 pub fn parse_control_any(bytes: &[u8], league: League) -> Result<ControlPacket, ControlError> {
@@ -682,7 +675,6 @@ mod tests {
             let p = ControlPacket::new_game_in(league, 24, 5, 7);
             let bytes = p.encode().unwrap();
             assert_eq!(bytes.len(), league.control_packet_size());
-            assert_eq!(control_league(&bytes), Some(league));
             assert_eq!(parse_control(&bytes, league), Ok(p));
         }
     }

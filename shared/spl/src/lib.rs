@@ -17,14 +17,14 @@ pub use control::{
     CONTROL_HEADER, CONTROL_PACKET_SIZE, CONTROL_VERSION, CompetitionPhase, CompetitionType,
     ControlError, ControlKind, ControlPacket, Division, GamePhase, KICKING_TEAM_NONE,
     MONITOR_HEADER, Penalty, PlayerInfo, SetPlay, State, TeamColour, TeamInfo, Variant,
-    control_league, parse_control, parse_control_any,
+    parse_control, parse_control_any,
 };
 pub use league::{League, UnknownLeague};
 pub use status::{STATUS_HEADER, STATUS_PACKET_SIZE, STATUS_VERSION, StatusError, StatusPacket};
 pub use team::{
-    GestureAnnouncement, GestureKind, MAX_RELAYED, Relayed, RelayedSighting, RobotStatus,
-    TEAM_MESSAGE_MAGIC, TEAM_MESSAGE_VERSION, TeamMessage, TeamMessageError, TimeReference,
-    WhistleAnnouncement, WhistleSource, to_mm, to_mrad,
+    GestureAnnouncement, GestureKind, MAX_RELAYED, MAX_RELAYED_MESSAGE_BYTES, Relayed,
+    RelayedSighting, RobotStatus, TEAM_MESSAGE_MAGIC, TEAM_MESSAGE_VERSION, TeamMessage,
+    TeamMessageError, TimeReference, WhistleAnnouncement, WhistleSource, to_mm, to_mrad,
 };
 
 /// Players per team in the packet (`MAX_NUM_PLAYERS`); player numbers are 1..=20.

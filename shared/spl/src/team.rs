@@ -37,6 +37,15 @@ const SOURCE_SIZE: usize = 8;
 const RELAYED_ENTRY_SIZE: usize = 1 + SOURCE_SIZE;
 /// Relayed sightings a message can carry (every other player of a 20-player team).
 pub const MAX_RELAYED: usize = 19;
+/// The largest message with every section and every relayed sighting: a league whose limit is
+/// below it (the SPL's 128 bytes) never relays.
+pub const MAX_RELAYED_MESSAGE_BYTES: usize = HEADER_SIZE
+    + WHISTLE_SIZE
+    + SOURCE_SIZE
+    + 1
+    + RELAYED_ENTRY_SIZE * MAX_RELAYED
+    + GESTURE_SIZE
+    + STATUS_SIZE;
 const FLAG_WHISTLE: u8 = 1;
 const FLAG_GESTURE: u8 = 2;
 const FLAG_STATUS: u8 = 4;
@@ -622,10 +631,10 @@ impl TeamMessage {
     /// sighting of every other player.
     pub fn largest_in(league: crate::League) -> TeamMessage {
         let mut m = TeamMessage::largest();
-        if league.team_message_max_bytes() >= 216
+        if league.team_message_max_bytes() >= MAX_RELAYED_MESSAGE_BYTES
             && let Some(w) = m.whistle.as_mut()
         {
-            for player in 1..=19 {
+            for player in 1..=MAX_RELAYED as u8 {
                 w.relayed.push(RelayedSighting {
                     player,
                     source: WhistleSource {
@@ -703,6 +712,7 @@ mod tests {
         }
         let hsl = TeamMessage::largest_in(crate::League::Hsl2026);
         assert_eq!(hsl.encode().unwrap().len(), 44 + 1 + 19 * 9);
+        assert_eq!(MAX_RELAYED_MESSAGE_BYTES, 216);
         assert_eq!(hsl.whistle.unwrap().relayed.len(), 19);
     }
 
