@@ -47,24 +47,19 @@ fn playing_ahead_of_set(text: &str) -> f64 {
 
 #[test]
 fn the_kick_off_whistle_moves_the_team_ahead_of_the_gamecontroller_in_both_leagues() {
-    let hsl = demo("hsl-2026");
-    assert!(
-        hsl.contains("(hsl-2026)") && hsl.contains("v19 packets"),
-        "{hsl}"
-    );
-    let wait = playing_ahead_of_set(&hsl);
-    assert!(
-        (8.0..=10.0).contains(&wait),
-        "HSL: confirmation in {wait} s"
-    );
-    let spl = demo("spl-2025");
-    assert!(
-        spl.contains("(spl-2025)") && spl.contains("v18 packets"),
-        "{spl}"
-    );
-    let wait = playing_ahead_of_set(&spl);
-    assert!(
-        (13.0..=15.0).contains(&wait),
-        "SPL: confirmation in {wait} s"
-    );
+    // HSL: confirmation within 8-10 s (v19); SPL: within 13-15 s (v18).
+    for &league in refsense_spl::League::ALL {
+        let text = demo(league.name());
+        let banner = format!("v{} packets", league.control_version());
+        assert!(
+            text.contains(&format!("({league})")) && text.contains(&banner),
+            "{text}"
+        );
+        let hidden_s = league.kick_off_hidden_ms() as f64 / 1000.0;
+        let wait = playing_ahead_of_set(&text);
+        assert!(
+            (hidden_s - 2.0..=hidden_s).contains(&wait),
+            "{league}: confirmation in {wait} s"
+        );
+    }
 }
