@@ -355,6 +355,10 @@ pub fn run(config: Config) -> Result<()> {
             print_line(&service.stats_line());
             next_stats_ns = now + stats_every_ns;
         }
+        // A behaviour (re)connecting gets the latest decision now, not at the next change.
+        if let Some(d) = &service.decisions {
+            d.update_connections();
+        }
         let deadline = service.logic.next_deadline_ns(now);
         let timeout = Duration::from_nanos(deadline.saturating_sub(now)).min(MAX_WAIT);
         match waiter.wait(timeout)? {

@@ -177,6 +177,20 @@ impl Transport {
     /// [`shutdown_requested`].
     pub fn new(node_name: &str) -> Result<Transport, TransportError> {
         handle_shutdown_signals()?;
+        Transport::with_signals(node_name, SignalHandlingMode::HandleTerminationRequests)
+    }
+
+    /// Creates a node for a library inside someone else's program (`refsense-client` in a
+    /// team's robot framework): no signal handler is installed, so the program's own SIGINT /
+    /// SIGTERM handling stays as it was, and [`Transport::sleep`] never reports a shutdown.
+    pub fn embedded(node_name: &str) -> Result<Transport, TransportError> {
+        Transport::with_signals(node_name, SignalHandlingMode::Disabled)
+    }
+
+    fn with_signals(
+        node_name: &str,
+        signals: SignalHandlingMode,
+    ) -> Result<Transport, TransportError> {
         let config = config()?.0;
         let name = NodeName::new(node_name).map_err(|e| TransportError::Node {
             node: node_name.into(),
@@ -185,7 +199,7 @@ impl Transport {
         let node = NodeBuilder::new()
             .name(&name)
             .config(&config)
-            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .signal_handling_mode(signals)
             .create::<ipc::Service>()
             .map_err(|e| TransportError::Node {
                 node: node_name.into(),
@@ -263,8 +277,8 @@ impl Transport {
             port,
             reason: e,
         };
-        let publisher = self
-            .service::<T>()?
+        let service = self.service::<T>()?;
+        let publisher = service
             .publisher_builder()
             .max_loaned_samples(2)
             .create()
@@ -278,6 +292,8 @@ impl Transport {
             publisher,
             notifier,
             seq: 0,
+            subscribers: core::cell::Cell::new(0),
+            service,
         })
     }
 

@@ -17,6 +17,10 @@ pub struct Publisher<T: Topic> {
     pub(crate) publisher: iceoryx2::port::publisher::Publisher<ipc::Service, T, Header>,
     pub(crate) notifier: Notifier<ipc::Service>,
     pub(crate) seq: u64,
+    /// Subscribers the service had at the last [`Publisher::update_connections`].
+    pub(crate) subscribers: Cell<usize>,
+    pub(crate) service:
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, Header>,
 }
 
 impl<T: Topic> Publisher<T> {
@@ -84,6 +88,31 @@ impl<T: Topic> Publisher<T> {
             tracing::warn!(service = T::SERVICE, ?e, "notify failed");
         }
         Ok(seq)
+    }
+
+    /// Connects subscribers that came since the last send, hands them the topic's history
+    /// (iceoryx2 does this only when the publisher acts) and wakes them, so they read it now:
+    /// a publisher that sends rarely but promises late joiners its latest sample
+    /// (`team/decision`) calls this every cycle. Cheap when nobody came (one read of the
+    /// service's subscriber count); wakes only when the count grew.
+    pub fn update_connections(&self) {
+        use iceoryx2::port::update_connections::UpdateConnections as _;
+        use iceoryx2::service::port_factory::PortFactory as _;
+        let now = self.service.dynamic_config().number_of_subscribers();
+        let before = self.subscribers.replace(now);
+        if now <= before {
+            return;
+        }
+        if let Err(e) = self.publisher.update_connections() {
+            tracing::warn!(
+                service = T::SERVICE,
+                ?e,
+                "connecting new subscribers failed"
+            );
+        }
+        if let Err(e) = self.notifier.notify() {
+            tracing::warn!(service = T::SERVICE, ?e, "notify failed");
+        }
     }
 
     /// Sequence number the next sample will carry (= samples published so far).
@@ -165,6 +194,27 @@ impl<T: Topic> Subscriber<T> {
                 None
             }
         }
+    }
+
+    /// The descriptor that becomes readable when a publisher notifies this subscriber's
+    /// topic: for an outside event loop (epoll, poll, a framework's reactor). It belongs to the
+    /// subscriber (never close it); after it fired, call [`Subscriber::clear_wakeups`] and then
+    /// [`Subscriber::receive`] until `None`.
+    pub fn wakeup_fd(&self) -> std::os::fd::BorrowedFd<'_> {
+        use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased as _;
+        // SAFETY: the listener owns the descriptor and keeps it open while it lives; the
+        // borrow returned is tied to `self`, so it cannot outlive the listener, and nobody
+        // closes it through the borrow.
+        unsafe {
+            std::os::fd::BorrowedFd::borrow_raw(self.listener.file_descriptor().native_handle())
+        }
+    }
+
+    /// Clears the "data waiting" signal behind [`Subscriber::wakeup_fd`]. Clear first, then
+    /// receive: a sample that arrives in between is read now and leaves one extra wake-up,
+    /// never a sample without one.
+    pub fn clear_wakeups(&self) {
+        let _ = self.listener.try_wait(|_| {});
     }
 
     /// Samples lost between two received ones of the same publisher.
