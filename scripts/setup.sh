@@ -12,6 +12,8 @@ dpkg -s "libasound2-dev:$ARCH" >/dev/null 2>&1 || need+=(libasound2-dev)
 dpkg -s libclang-dev >/dev/null 2>&1 || need+=(libclang-dev)
 dpkg -s "linux-libc-dev:$ARCH" >/dev/null 2>&1 || need+=(linux-libc-dev)
 command -v pkg-config >/dev/null 2>&1 || need+=(pkg-config)
+# The C++ compiler refsense-client's test builds examples/cpp/follow.cpp with.
+command -v c++ >/dev/null 2>&1 || need+=(g++)
 if [ ${#need[@]} -gt 0 ]; then
   echo "setup: installing ${need[*]}" >&2
   SUDO=""

@@ -48,6 +48,22 @@ impl LiveLines {
         lines.iter().rev().find(|v| v["event"] == event).cloned()
     }
 
+    /// The first line so far that satisfies `ok`.
+    pub fn find(&self, ok: impl Fn(&Value) -> bool) -> Option<Value> {
+        let lines = self.0.lock().unwrap();
+        lines.iter().find(|v| ok(v)).cloned()
+    }
+
+    /// Forgets the lines so far: later look-ups see only what comes after.
+    pub fn clear(&self) {
+        self.0.lock().unwrap().clear();
+    }
+
+    /// Every line so far (for a failure message).
+    pub fn all(&self) -> Vec<Value> {
+        self.0.lock().unwrap().clone()
+    }
+
     pub fn count(&self, event: &str) -> usize {
         let lines = self.0.lock().unwrap();
         lines.iter().filter(|v| v["event"] == event).count()

@@ -31,6 +31,8 @@ pub const SERVICES: [&str; 5] = [
 ];
 
 pub const TEAM: u8 = 24;
+/// The other team in the [`GameController`]'s packets.
+pub const OPPONENT: u8 = 5;
 
 /// A loopback UDP port that was free a moment ago.
 pub fn free_udp_port() -> u16 {
@@ -245,6 +247,8 @@ pub struct GameController {
     /// CLOCK_MONOTONIC of the latest valid status packet.
     pub last_status_ns: Arc<AtomicU64>,
     pub team_messages: Arc<AtomicU64>,
+    /// The packet sent (its number counts up): change it to move the game on.
+    pub packet: Arc<std::sync::Mutex<ControlPacket>>,
     threads: Vec<std::thread::JoinHandle<()>>,
 }
 
@@ -257,6 +261,9 @@ impl GameController {
         let status_invalid = Arc::new(AtomicU64::new(0));
         let last_status_ns = Arc::new(AtomicU64::new(0));
         let team_messages = Arc::new(AtomicU64::new(0));
+        let mut packet = ControlPacket::new_game(TEAM, OPPONENT, 5);
+        packet.state = state;
+        let packet = Arc::new(std::sync::Mutex::new(packet));
         let mut threads = Vec::new();
 
         let status_socket =
@@ -302,16 +309,19 @@ impl GameController {
             }));
         }
         {
-            let (stop, silent, sent) = (stop.clone(), silent.clone(), sent.clone());
+            let (stop, silent, sent, packet) =
+                (stop.clone(), silent.clone(), sent.clone(), packet.clone());
             let to = ("127.0.0.1", f.control_port);
             threads.push(std::thread::spawn(move || {
                 let socket = UdpSocket::bind("127.0.0.1:0").expect("GameController socket");
-                let mut packet = ControlPacket::new_game(TEAM, 5, 5);
-                packet.state = state;
                 while !stop.load(Ordering::Relaxed) {
                     if !silent.load(Ordering::Relaxed) {
-                        let _ = socket.send_to(&packet.encode().expect("an SPL packet"), to);
-                        packet.packet_number = packet.packet_number.wrapping_add(1);
+                        let bytes = {
+                            let mut p = packet.lock().unwrap();
+                            p.packet_number = p.packet_number.wrapping_add(1);
+                            p.encode().expect("an SPL packet")
+                        };
+                        let _ = socket.send_to(&bytes, to);
                         sent.fetch_add(1, Ordering::Relaxed);
                     }
                     std::thread::sleep(Duration::from_millis(500));
@@ -326,6 +336,7 @@ impl GameController {
             status_invalid,
             last_status_ns,
             team_messages,
+            packet,
             threads,
         }
     }
