@@ -164,13 +164,17 @@ typedef struct {
   uint8_t fallen;
 } RefsensePose;
 
-// Counters of one client.
+// Counters of one client, for the framework's own diagnostics (also the C struct
+// `RefsenseClientStats`).
 typedef struct {
   uint64_t decisions;
   uint64_t whistles;
   uint64_t gestures;
   uint64_t poses_published;
+  // Poses refused by [`Client::publish_pose`] (a field out of range).
   uint64_t poses_invalid;
+  // Samples lost between two received ones (this client read too slowly: the topics keep
+  // the newest 16 events).
   uint64_t lost;
 } RefsenseClientStats;
 

@@ -169,18 +169,6 @@ pub struct RefsensePose {
     pub fallen: u8,
 }
 
-/// Counters of one client.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default)]
-pub struct RefsenseClientStats {
-    pub decisions: u64,
-    pub whistles: u64,
-    pub gestures: u64,
-    pub poses_published: u64,
-    pub poses_invalid: u64,
-    pub lost: u64,
-}
-
 /// Callbacks for `refsense_client_dispatch`; a NULL entry skips that kind. Each gets a
 /// pointer valid during the call and `user`.
 #[repr(C)]
@@ -267,19 +255,6 @@ impl From<&RefsensePose> for RobotPose {
             ball_age_s: p.ball_age_s,
             fallen: p.fallen,
             ..RobotPose::default()
-        }
-    }
-}
-
-impl From<ClientStats> for RefsenseClientStats {
-    fn from(s: ClientStats) -> Self {
-        RefsenseClientStats {
-            decisions: s.decisions,
-            whistles: s.whistles,
-            gestures: s.gestures,
-            poses_published: s.poses_published,
-            poses_invalid: s.poses_invalid,
-            lost: s.lost,
         }
     }
 }
@@ -402,6 +377,25 @@ unsafe fn write_out<T>(out: *mut T, value: T) -> c_int {
     REFSENSE_OK_VALUE
 }
 
+/// Writes what `poll` returns to `out`: `REFSENSE_OK_VALUE`, or `REFSENSE_NONE` for nothing.
+///
+/// # Safety
+/// As [`with_client`] and [`write_out`].
+unsafe fn poll_into<T>(
+    what: &str,
+    client: *mut RefsenseClient,
+    out: *mut T,
+    poll: impl FnOnce(&mut Client) -> Option<T>,
+) -> c_int {
+    // SAFETY: per this function's contract.
+    unsafe {
+        with_client(what, client, |c| match poll(c) {
+            Some(v) => write_out(out, v),
+            None => REFSENSE_NONE,
+        })
+    }
+}
+
 /// A descriptor that becomes readable when a decision, whistle or gesture is waiting, for the
 /// framework's epoll/poll loop; it stays readable until the topic that woke it is polled.
 /// Owned by the client: do not close it. Negative on a NULL client.
@@ -454,11 +448,8 @@ pub unsafe extern "C" fn refsense_client_poll_decision(
 ) -> c_int {
     // SAFETY: the caller passes NULL or live pointers.
     unsafe {
-        with_client("refsense_client_poll_decision", client, |c| {
-            match c.poll_decision() {
-                Some(d) => write_out(out, RefsenseDecision::from(&d)),
-                None => REFSENSE_NONE,
-            }
+        poll_into("refsense_client_poll_decision", client, out, |c| {
+            c.poll_decision().as_ref().map(RefsenseDecision::from)
         })
     }
 }
@@ -475,11 +466,8 @@ pub unsafe extern "C" fn refsense_client_latest_decision(
 ) -> c_int {
     // SAFETY: the caller passes NULL or live pointers.
     unsafe {
-        with_client("refsense_client_latest_decision", client, |c| {
-            match c.latest_decision() {
-                Some(d) => write_out(out, RefsenseDecision::from(d)),
-                None => REFSENSE_NONE,
-            }
+        poll_into("refsense_client_latest_decision", client, out, |c| {
+            c.latest_decision().map(RefsenseDecision::from)
         })
     }
 }
@@ -495,11 +483,8 @@ pub unsafe extern "C" fn refsense_client_poll_whistle(
 ) -> c_int {
     // SAFETY: the caller passes NULL or live pointers.
     unsafe {
-        with_client("refsense_client_poll_whistle", client, |c| {
-            match c.poll_whistle() {
-                Some(w) => write_out(out, RefsenseWhistle::from(&w)),
-                None => REFSENSE_NONE,
-            }
+        poll_into("refsense_client_poll_whistle", client, out, |c| {
+            c.poll_whistle().as_ref().map(RefsenseWhistle::from)
         })
     }
 }
@@ -515,11 +500,8 @@ pub unsafe extern "C" fn refsense_client_poll_gesture(
 ) -> c_int {
     // SAFETY: the caller passes NULL or live pointers.
     unsafe {
-        with_client("refsense_client_poll_gesture", client, |c| {
-            match c.poll_gesture() {
-                Some(g) => write_out(out, RefsenseGesture::from(&g)),
-                None => REFSENSE_NONE,
-            }
+        poll_into("refsense_client_poll_gesture", client, out, |c| {
+            c.poll_gesture().as_ref().map(RefsenseGesture::from)
         })
     }
 }
@@ -606,12 +588,12 @@ pub unsafe extern "C" fn refsense_client_publish_pose(
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn refsense_client_stats(
     client: *mut RefsenseClient,
-    out: *mut RefsenseClientStats,
+    out: *mut ClientStats,
 ) -> c_int {
     // SAFETY: the caller passes NULL or live pointers.
     unsafe {
         with_client("refsense_client_stats", client, |c| {
-            write_out(out, RefsenseClientStats::from(c.stats()))
+            write_out(out, c.stats())
         })
     }
 }

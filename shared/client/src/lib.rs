@@ -96,7 +96,9 @@ impl<T> Stamped<T> {
     }
 }
 
-/// Counters of one client, for the framework's own diagnostics.
+/// Counters of one client, for the framework's own diagnostics (also the C struct
+/// `RefsenseClientStats`).
+#[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 pub struct ClientStats {
     pub decisions: u64,
