@@ -119,7 +119,8 @@ pub(crate) fn injected_event(line: &[u8], now_ns: u64) -> Result<Injection> {
             probability,
         } => {
             let gesture = Gesture::ALL
-                .into_iter()
+                .iter()
+                .copied()
                 .find(|g| g.name() == kind)
                 .with_context(|| format!("unknown gesture {kind:?}"))?;
             let first = now_ns.saturating_sub(age_ms.saturating_mul(MS));

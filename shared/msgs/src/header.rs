@@ -7,47 +7,19 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 /// How many stages one header can record (capture -> feature -> inference -> team uses 4).
 pub const MAX_STAGES: usize = 8;
 
-/// The pipeline stages that stamp headers. Stored as `u16` in shared memory.
-#[repr(u16)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Stage {
-    AudioCapture = 1,
-    AudioFeature = 2,
-    WhistleInference = 3,
-    CameraCapture = 4,
-    PoseInference = 5,
-    TeamComms = 6,
-    /// The robot's own software (e.g. its localisation publishing `robot/pose`).
-    Robot = 7,
-}
-
-impl Stage {
-    pub const ALL: [Stage; 7] = [
-        Stage::AudioCapture,
-        Stage::AudioFeature,
-        Stage::WhistleInference,
-        Stage::CameraCapture,
-        Stage::PoseInference,
-        Stage::TeamComms,
-        Stage::Robot,
-    ];
-
-    pub fn from_code(code: u16) -> Option<Stage> {
-        Stage::ALL.into_iter().find(|s| *s as u16 == code)
+crate::code_enum!(
+    /// The pipeline stages that stamp headers. Stored as `u16` in shared memory.
+    pub enum Stage: u16 {
+        AudioCapture = 1 => "capture(audio)",
+        AudioFeature = 2 => "audio-feature",
+        WhistleInference = 3 => "whistle-inference",
+        CameraCapture = 4 => "capture(camera)",
+        PoseInference = 5 => "pose-inference",
+        TeamComms = 6 => "team-comms",
+        /// The robot's own software (e.g. its localisation publishing `robot/pose`).
+        Robot = 7 => "robot",
     }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Stage::AudioCapture => "capture(audio)",
-            Stage::AudioFeature => "audio-feature",
-            Stage::WhistleInference => "whistle-inference",
-            Stage::CameraCapture => "capture(camera)",
-            Stage::PoseInference => "pose-inference",
-            Stage::TeamComms => "team-comms",
-            Stage::Robot => "robot",
-        }
-    }
-}
+);
 
 /// When one stage took the input (`received_ns`) and published its output (`published_ns`),
 /// both CLOCK_MONOTONIC.

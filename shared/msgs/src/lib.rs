@@ -2,6 +2,7 @@
 //! names. Every type here is `#[repr(C)]`, fixed-size, heap-free and carries a stable type name,
 //! so binaries built at different times agree on the bytes in shared memory.
 
+mod codes;
 mod header;
 pub mod latency;
 mod payloads;

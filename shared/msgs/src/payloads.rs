@@ -344,36 +344,15 @@ impl RobotPose {
 /// COCO-17 keypoint order as MoveNet gives it.
 pub const KEYPOINTS: usize = 17;
 
-#[repr(u8)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Gesture {
-    None = 0,
-    Ready = 1,
-    KickInLeft = 2,
-    KickInRight = 3,
-}
-
-impl Gesture {
-    pub const ALL: [Gesture; 4] = [
-        Gesture::None,
-        Gesture::Ready,
-        Gesture::KickInLeft,
-        Gesture::KickInRight,
-    ];
-
-    pub fn from_code(code: u8) -> Option<Gesture> {
-        Gesture::ALL.into_iter().find(|g| *g as u8 == code)
+crate::code_enum!(
+    /// A referee gesture (`KeypointSet::frame_gesture`, `GestureEvent::gesture`).
+    pub enum Gesture: u8 {
+        None = 0 => "none",
+        Ready = 1 => "ready",
+        KickInLeft = 2 => "kick_in_left",
+        KickInRight = 3 => "kick_in_right",
     }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Gesture::None => "none",
-            Gesture::Ready => "ready",
-            Gesture::KickInLeft => "kick_in_left",
-            Gesture::KickInRight => "kick_in_right",
-        }
-    }
-}
+);
 
 /// MoveNet keypoints of one frame, in frame pixels, with the per-frame classification.
 #[repr(C)]
@@ -411,78 +390,30 @@ pub struct GestureEvent {
 // Team decision
 // ---------------------------------------------------------------------------------------------
 
-/// GameController states (control packet v18 codes; `refsense_spl::State` is the packet's own
-/// enum, and spl's `tests/msgs_codes.rs` ties the two).
-#[repr(u8)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum GameState {
-    Initial = 0,
-    Ready = 1,
-    Set = 2,
-    Playing = 3,
-    Finished = 4,
-    Standby = 5,
-}
-
-impl GameState {
-    pub fn from_code(code: u8) -> Option<GameState> {
-        [
-            Self::Initial,
-            Self::Ready,
-            Self::Set,
-            Self::Playing,
-            Self::Finished,
-            Self::Standby,
-        ]
-        .into_iter()
-        .find(|s| *s as u8 == code)
+crate::code_enum!(
+    /// GameController states (control packet v18 codes; `refsense_spl::State` is the packet's
+    /// own enum, and spl's `tests/msgs_codes.rs` ties the two).
+    pub enum GameState: u8 {
+        Initial = 0 => "INITIAL",
+        Ready = 1 => "READY",
+        Set = 2 => "SET",
+        Playing = 3 => "PLAYING",
+        Finished = 4 => "FINISHED",
+        Standby = 5 => "STANDBY",
     }
+);
 
-    pub fn name(self) -> &'static str {
-        match self {
-            GameState::Initial => "INITIAL",
-            GameState::Ready => "READY",
-            GameState::Set => "SET",
-            GameState::Playing => "PLAYING",
-            GameState::Finished => "FINISHED",
-            GameState::Standby => "STANDBY",
-        }
+crate::code_enum!(
+    /// Why the team acts on a state.
+    pub enum DecisionSource: u8 {
+        GameController = 0 => "game_controller",
+        OwnSignal = 1 => "own_signal",
+        Teammates = 2 => "teammates",
+        /// A referee-triggered state was withdrawn (e.g. a motion-in-set penalty after a
+        /// whistle).
+        RolledBack = 3 => "rolled_back",
     }
-}
-
-/// Why the team acts on a state.
-#[repr(u8)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum DecisionSource {
-    GameController = 0,
-    OwnSignal = 1,
-    Teammates = 2,
-    /// A referee-triggered state was withdrawn (e.g. a motion-in-set penalty after a whistle).
-    RolledBack = 3,
-}
-
-impl DecisionSource {
-    pub fn from_code(code: u8) -> Option<DecisionSource> {
-        [
-            Self::GameController,
-            Self::OwnSignal,
-            Self::Teammates,
-            Self::RolledBack,
-        ]
-        .into_iter()
-        .find(|s| *s as u8 == code)
-    }
-
-    /// The name used in logs and JSON.
-    pub fn name(self) -> &'static str {
-        match self {
-            DecisionSource::GameController => "game_controller",
-            DecisionSource::OwnSignal => "own_signal",
-            DecisionSource::Teammates => "teammates",
-            DecisionSource::RolledBack => "rolled_back",
-        }
-    }
-}
+);
 
 /// The state the robot's behaviour should act on.
 #[repr(C)]
@@ -617,7 +548,7 @@ mod tests {
 
     #[test]
     fn codes_round_trip_and_unknown_codes_are_none() {
-        for g in Gesture::ALL {
+        for &g in Gesture::ALL {
             assert_eq!(Gesture::from_code(g as u8), Some(g));
         }
         assert_eq!(Gesture::from_code(200), None);

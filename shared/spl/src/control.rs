@@ -89,33 +89,6 @@ pub enum ControlError {
     },
 }
 
-/// Declares a `#[repr(u8)]` enum with `from_code`, `code` and a lower-case `name`.
-macro_rules! code_enum {
-    ($(#[$m:meta])* $name:ident { $($variant:ident = $code:literal => $word:literal),+ $(,)? }) => {
-        $(#[$m])*
-        #[repr(u8)]
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-        pub enum $name { $($variant = $code),+ }
-
-        impl $name {
-            pub const ALL: &'static [$name] = &[$($name::$variant),+];
-
-            pub fn from_code(code: u8) -> Option<$name> {
-                match code { $($code => Some($name::$variant),)+ _ => None }
-            }
-
-            pub fn code(self) -> u8 {
-                self as u8
-            }
-
-            /// The name used in logs and JSON.
-            pub fn name(self) -> &'static str {
-                match self { $($name::$variant => $word),+ }
-            }
-        }
-    };
-}
-
 macro_rules! wire_code {
     (-) => {
         None
@@ -125,14 +98,14 @@ macro_rules! wire_code {
     };
 }
 
-/// Declares a [`code_enum!`] whose wire codes differ per league: `code` is refsense's own
+/// Declares a [`refsense_msgs::code_enum!`] whose wire codes differ per league: `code` is refsense's own
 /// (the SPL code where the SPL has the value; what `shared/msgs` publishes), `wire_code` the
 /// league's (`-`: the league does not have it).
 macro_rules! league_enum {
     ($(#[$m:meta])* $name:ident {
         $($variant:ident = $code:literal => $word:literal, spl $spl:tt, hsl $hsl:tt);+ $(;)?
     }) => {
-        code_enum!($(#[$m])* $name { $($variant = $code => $word),+ });
+        refsense_msgs::code_enum!($(#[$m])* pub enum $name: u8 { $($variant = $code => $word),+ });
 
         impl $name {
             /// The code `league`'s GameController uses, `None` if the league has no such value.
@@ -182,9 +155,9 @@ league_enum!(
     }
 );
 
-code_enum!(
+refsense_msgs::code_enum!(
     /// `gamePhase` (the same codes in both leagues; the HSL calls overtime "extra time").
-    GamePhase {
+    pub enum GamePhase: u8 {
         Normal = 0 => "normal",
         PenaltyShootout = 1 => "penalty_shootout",
         Overtime = 2 => "overtime",
@@ -192,34 +165,34 @@ code_enum!(
     }
 );
 
-code_enum!(
+refsense_msgs::code_enum!(
     /// SPL `competitionPhase`
-    CompetitionPhase {
+    pub enum CompetitionPhase: u8 {
         RoundRobin = 0 => "round_robin",
         Playoff = 1 => "playoff",
     }
 );
 
-code_enum!(
+refsense_msgs::code_enum!(
     /// SPL `competitionType`
-    CompetitionType {
+    pub enum CompetitionType: u8 {
         Normal = 0 => "normal",
         MostPasses = 1 => "most_passes",
     }
 );
 
-code_enum!(
+refsense_msgs::code_enum!(
     /// HSL `competitionType`: the division (field and robot size class).
-    Division {
+    pub enum Division: u8 {
         Small = 0 => "small",
         Middle = 1 => "middle",
         Large = 2 => "large",
     }
 );
 
-code_enum!(
+refsense_msgs::code_enum!(
     /// `fieldPlayerColour` / `goalkeeperColour` (`TEAM_BLUE` ... `TEAM_GRAY`, both leagues).
-    TeamColour {
+    pub enum TeamColour: u8 {
         Blue = 0 => "blue",
         Red = 1 => "red",
         Yellow = 2 => "yellow",

@@ -272,37 +272,18 @@ impl WhistleSource {
     }
 }
 
-/// The referee signal a gesture announces. Kick-ins are sent resolved to a team, not as the
-/// image direction the sender saw: teammates look at the referee from different headings, so
-/// "left" means nothing to them; "the sender's team kicks" does.
-#[repr(u8)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum GestureKind {
-    Ready = 1,
-    /// Kick-in (or another hidden-team set play) for the sender's team.
-    KickInOwnTeam = 2,
-    /// Kick-in for the opponent.
-    KickInOpponent = 3,
-}
-
-impl GestureKind {
-    pub fn from_code(code: u8) -> Option<GestureKind> {
-        match code {
-            1 => Some(GestureKind::Ready),
-            2 => Some(GestureKind::KickInOwnTeam),
-            3 => Some(GestureKind::KickInOpponent),
-            _ => None,
-        }
+refsense_msgs::code_enum!(
+    /// The referee signal a gesture announces. Kick-ins are sent resolved to a team, not as
+    /// the image direction the sender saw: teammates look at the referee from different
+    /// headings, so "left" means nothing to them; "the sender's team kicks" does.
+    pub enum GestureKind: u8 {
+        Ready = 1 => "ready",
+        /// Kick-in (or another hidden-team set play) for the sender's team.
+        KickInOwnTeam = 2 => "kick_in_own_team",
+        /// Kick-in for the opponent.
+        KickInOpponent = 3 => "kick_in_opponent",
     }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            GestureKind::Ready => "ready",
-            GestureKind::KickInOwnTeam => "kick_in_own_team",
-            GestureKind::KickInOpponent => "kick_in_opponent",
-        }
-    }
-}
+);
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GestureAnnouncement {
