@@ -42,6 +42,43 @@ pub fn free_udp_port() -> u16 {
         .expect("a free loopback UDP port")
 }
 
+/// The loopback ports of one team-comms under test: where it takes control packets, where its
+/// status packets go, where it takes team messages, and where its own team messages go.
+#[derive(Debug, Clone, Copy)]
+pub struct TeamPorts {
+    pub control: u16,
+    pub status: u16,
+    pub team: u16,
+    pub sink: u16,
+}
+
+impl TeamPorts {
+    pub fn free() -> TeamPorts {
+        TeamPorts {
+            control: free_udp_port(),
+            status: free_udp_port(),
+            team: free_udp_port(),
+            sink: free_udp_port(),
+        }
+    }
+
+    /// team-comms' config for player 1 of [`TEAM`] on these ports, its sockets bound to
+    /// `bind`, status packets at 2 Hz, team messages to the sink on loopback: `top` adds
+    /// top-level keys, `tables` further tables.
+    pub fn config(&self, bind: &str, top: &str, tables: &str) -> String {
+        format!(
+            "team_number = {TEAM}\nplayer_number = 1\n{top}[network]\n\
+             control_bind = \"{bind}:{control}\"\nstatus_port = {status}\n\
+             status_rate_hz = 2.0\nteam_bind = \"{bind}:{team}\"\n\
+             team_destinations = [\"127.0.0.1:{sink}\"]\n{tables}",
+            control = self.control,
+            status = self.status,
+            team = self.team,
+            sink = self.sink,
+        )
+    }
+}
+
 /// Knobs of the generated pipeline.
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -129,23 +166,10 @@ impl Fixture {
         write_whistle_wav(&wav, 2.0);
         let images = dir.path().join("images");
         write_images(&images, 2);
-        let (control_port, status_port, team_port, team_sink_port) = (
-            free_udp_port(),
-            free_udp_port(),
-            free_udp_port(),
-            free_udp_port(),
-        );
+        let ports = TeamPorts::free();
         let team_config = dir.path().join("team.toml");
-        std::fs::write(
-            &team_config,
-            format!(
-                "team_number = {TEAM}\nplayer_number = 1\n[network]\n\
-                 control_bind = \"127.0.0.1:{control_port}\"\nstatus_port = {status_port}\n\
-                 status_rate_hz = 2.0\nteam_bind = \"127.0.0.1:{team_port}\"\n\
-                 team_destinations = [\"127.0.0.1:{team_sink_port}\"]\n"
-            ),
-        )
-        .expect("writing the team-comms config");
+        std::fs::write(&team_config, ports.config("127.0.0.1", "", ""))
+            .expect("writing the team-comms config");
         let state = dir.path().join("state.json");
         let config = dir.path().join("pipeline.toml");
         std::fs::write(
@@ -187,10 +211,10 @@ args = ["run", "--config", "{team}"]
             wav,
             images,
             team_config,
-            control_port,
-            status_port,
-            team_port,
-            team_sink_port,
+            control_port: ports.control,
+            status_port: ports.status,
+            team_port: ports.team,
+            team_sink_port: ports.sink,
         }
     }
 

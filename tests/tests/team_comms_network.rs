@@ -15,12 +15,10 @@ use refsense_spl::{
     ControlKind, ControlPacket, GestureAnnouncement, GestureKind, State, TeamMessage,
 };
 use refsense_tests::jsonl::{LiveLines, stat};
-use refsense_tests::pipeline::free_udp_port;
+use refsense_tests::pipeline::{TEAM, TeamPorts};
 use refsense_tests::probe::proc_sample;
 use refsense_tests::status::StatusListener;
 use refsense_tests::{team, wait_for};
-
-const TEAM: u8 = 24;
 
 fn teammate(player: u8, counter: u16, whistle_ms: i32, gesture: bool) -> Vec<u8> {
     let mut m = team::whistle_message(TEAM, player, counter, whistle_ms, 0.9);
@@ -35,21 +33,16 @@ fn teammate(player: u8, counter: u16, whistle_ms: i32, gesture: bool) -> Vec<u8>
 #[test]
 fn team_comms_drops_and_counts_foreign_and_hostile_packets_and_survives_a_flood() {
     let dir = tempfile::tempdir().unwrap();
-    let (control_port, status_port, team_port, sink_port) = (
-        free_udp_port(),
-        free_udp_port(),
-        free_udp_port(),
-        free_udp_port(),
-    );
+    let ports = TeamPorts::free();
+    let (control_port, status_port, team_port, sink_port) =
+        (ports.control, ports.status, ports.team, ports.sink);
     let config = dir.path().join("robot.toml");
     std::fs::write(
         &config,
-        format!(
-            "team_number = {TEAM}\nplayer_number = 1\n[network]\n\
-             control_bind = \"127.0.0.1:{control_port}\"\nstatus_port = {status_port}\n\
-             status_rate_hz = 2.0\nteam_bind = \"127.0.0.1:{team_port}\"\n\
-             team_destinations = [\"127.0.0.1:{sink_port}\"]\n\
-             [test]\nprint_events = true\nstats_interval_ms = 100\nno_iceoryx = true\n"
+        ports.config(
+            "127.0.0.1",
+            "",
+            "[test]\nprint_events = true\nstats_interval_ms = 100\nno_iceoryx = true\n",
         ),
     )
     .unwrap();

@@ -17,11 +17,9 @@ use std::time::Duration;
 
 use refsense_spl::{ControlPacket, State};
 use refsense_tests::jsonl::{LiveLines, stat};
-use refsense_tests::pipeline::free_udp_port;
+use refsense_tests::pipeline::{TEAM, TeamPorts, free_udp_port};
 use refsense_tests::status::StatusListener;
 use refsense_tests::{team, wait_for};
-
-const TEAM: u8 = 24;
 
 fn host(last: u8) -> IpAddr {
     IpAddr::V4(Ipv4Addr::new(127, 0, 0, last))
@@ -47,26 +45,23 @@ fn decided_state(lines: &LiveLines) -> String {
 #[test]
 fn team_comms_listens_only_to_its_game_controller_and_its_teammates() {
     let dir = tempfile::tempdir().unwrap();
-    let (control_port, status_port, team_port, sink_port, inject_port) = (
-        free_udp_port(),
-        free_udp_port(),
-        free_udp_port(),
-        free_udp_port(),
-        free_udp_port(),
-    );
+    let ports = TeamPorts::free();
+    let inject_port = free_udp_port();
+    let (control_port, status_port, team_port, sink_port) =
+        (ports.control, ports.status, ports.team, ports.sink);
     let config = dir.path().join("robot.toml");
     std::fs::write(
         &config,
-        format!(
-            "team_number = {TEAM}\nplayer_number = 1\nplayers_per_team = 3\n\
-             [network]\ncontrol_bind = \"0.0.0.0:{control_port}\"\nstatus_port = {status_port}\n\
-             status_rate_hz = 2.0\nteam_bind = \"0.0.0.0:{team_port}\"\n\
-             team_destinations = [\"127.0.0.1:{sink_port}\"]\n\
-             [budget]\nwhistle_refractory_ms = 0\n\
-             [trust]\ngc_silence_ms = 2000\nteammates = \"table\"\n\
-             teammate_addresses = {{ 2 = \"127.0.0.2\", 3 = \"127.0.0.3\" }}\n\
-             [test]\nprint_events = true\nstats_interval_ms = 100\nno_iceoryx = true\n\
-             inject_bind = \"127.0.0.1:{inject_port}\"\n"
+        ports.config(
+            "0.0.0.0",
+            "players_per_team = 3\n",
+            &format!(
+                "[budget]\nwhistle_refractory_ms = 0\n\
+                 [trust]\ngc_silence_ms = 2000\nteammates = \"table\"\n\
+                 teammate_addresses = {{ 2 = \"127.0.0.2\", 3 = \"127.0.0.3\" }}\n\
+                 [test]\nprint_events = true\nstats_interval_ms = 100\nno_iceoryx = true\n\
+                 inject_bind = \"127.0.0.1:{inject_port}\"\n"
+            ),
         ),
     )
     .unwrap();
