@@ -3,9 +3,11 @@
 //! recordings of any topics that replay into the same processes (`record`, `replay`).
 
 pub mod format;
+pub mod live;
 pub mod ports;
 pub mod procs;
 pub mod profile;
 pub mod record;
 pub mod replay;
 pub mod trace;
+pub mod views;

@@ -13,7 +13,8 @@ use observe::replay::Speed;
 #[derive(Debug, Parser)]
 #[command(
     version,
-    about = "Watches a running refsense pipeline: latency profile, traces, MCAP record and replay"
+    about = "Watches a running refsense pipeline: latency profile, traces, MCAP record and replay, \
+             Foxglove live view"
 )]
 struct Args {
     /// iceoryx2 prefix of the pipeline: a prefix (default: $REFSENSE_IOX_PREFIX or iox2_),
@@ -58,6 +59,26 @@ enum Command {
         /// Write uncompressed chunks (default: LZ4).
         #[arg(long)]
         no_compression: bool,
+        /// Leave out the Foxglove view channels (`/foxglove/camera`, ...; docs/foxglove.md):
+        /// only the raw channels `replay` reads. The camera view doubles a camera recording.
+        #[arg(long)]
+        no_views: bool,
+    },
+    /// Serve the Foxglove views of the running pipeline over the Foxglove WebSocket protocol
+    /// (open `ws://HOST:PORT` in Foxglove). Does no work while nobody watches.
+    Live {
+        /// Port to listen on (0: any free port; the chosen one is printed).
+        #[arg(long, default_value_t = 8765)]
+        port: u16,
+        /// Address to listen on; 0.0.0.0 for a laptop on the robot's network.
+        #[arg(long, default_value = "127.0.0.1")]
+        host: String,
+        /// Topics whose views are served, comma separated; default: all with a view.
+        #[arg(long, value_delimiter = ',')]
+        topics: Option<Vec<String>>,
+        /// Stop after this many seconds (default: SIGINT/SIGTERM).
+        #[arg(long)]
+        duration: Option<f64>,
     },
     /// Publish a recording back into its topics.
     Replay {
@@ -139,12 +160,29 @@ fn run(args: Args) -> anyhow::Result<()> {
             topics,
             duration,
             no_compression,
+            no_views,
         } => {
             let summary = observe::record::record(&observe::record::RecordOptions {
                 out,
                 topics: resolve_topics(topics.as_deref())?,
                 duration: seconds(duration, "--duration")?,
                 compress: !no_compression,
+                views: !no_views,
+            })?;
+            println!("{}", serde_json::to_string(&summary)?);
+            Ok(())
+        }
+        Command::Live {
+            port,
+            host,
+            topics,
+            duration,
+        } => {
+            let summary = observe::live::live(&observe::live::LiveOptions {
+                host,
+                port,
+                topics: resolve_topics(topics.as_deref())?,
+                duration: seconds(duration, "--duration")?,
             })?;
             println!("{}", serde_json::to_string(&summary)?);
             Ok(())

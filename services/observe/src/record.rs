@@ -1,6 +1,10 @@
 //! `observe record`: topics -> MCAP. Complete chunks are flushed every second, so a recorder
 //! killed hard leaves a file readable up to the last flush; SIGINT/SIGTERM or the end of
 //! `--duration` write the summary and the file is complete.
+//!
+//! Beside each topic's raw channel (what `replay` reads) the recorder writes the topic's
+//! Foxglove views (`crate::views`: `/foxglove/camera`, ...), so Foxglove shows the file as it
+//! is; `--no-views` leaves them out (the camera view doubles the size of a camera recording).
 
 use std::collections::BTreeMap;
 use std::io::Write as _;
@@ -15,6 +19,7 @@ use serde::Serialize;
 
 use crate::format::{self, PROFILE};
 use crate::ports;
+use crate::views::{self, Converter, View};
 
 #[derive(Debug)]
 pub struct RecordOptions {
@@ -22,6 +27,8 @@ pub struct RecordOptions {
     pub topics: Vec<&'static str>,
     pub duration: Option<Duration>,
     pub compress: bool,
+    /// Write the Foxglove view channels too.
+    pub views: bool,
 }
 
 #[derive(Debug, Serialize)]
@@ -32,6 +39,10 @@ pub struct RecordSummary {
     pub lost: BTreeMap<&'static str, u64>,
     pub duration_s: f64,
     pub bytes: u64,
+    /// Messages per Foxglove view channel.
+    pub views: BTreeMap<&'static str, u64>,
+    /// Samples per topic that could not be shown in their view (still recorded raw).
+    pub view_dropped: BTreeMap<&'static str, u64>,
 }
 
 fn mcap_err(path: &Path) -> impl Fn(mcap::McapError) -> anyhow::Error + '_ {
@@ -67,6 +78,29 @@ pub fn record(opts: &RecordOptions) -> anyhow::Result<RecordSummary> {
             .map_err(mcap_err(path))?;
         channels.push(channel);
     }
+    let view_list = if opts.views {
+        views::views_of(&opts.topics)
+    } else {
+        Vec::new()
+    };
+    // Per recorded view: its MCAP channel id and message count.
+    let mut view_channels: BTreeMap<View, (u16, u64)> = BTreeMap::new();
+    for v in &view_list {
+        let schema = v.schema();
+        let schema_id = writer
+            .add_schema(&schema.name, &schema.encoding, &schema.data)
+            .map_err(mcap_err(path))?;
+        let channel = writer
+            .add_channel(
+                schema_id,
+                v.topic(),
+                v.message_encoding(),
+                &v.channel_metadata(),
+            )
+            .map_err(mcap_err(path))?;
+        view_channels.insert(*v, (channel, 0));
+    }
+    let mut converter = Converter::new();
     let started_ns = refsense_msgs::monotonic_ns();
     let unix_ns = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -85,6 +119,14 @@ pub fn record(opts: &RecordOptions) -> anyhow::Result<RecordSummary> {
                 ("started_unix_ns".into(), unix_ns.to_string()),
                 ("iceoryx_prefix".into(), crate::procs::own_prefix()),
                 ("topics".into(), opts.topics.join(",")),
+                (
+                    "views".into(),
+                    view_list
+                        .iter()
+                        .map(|v| v.topic())
+                        .collect::<Vec<_>>()
+                        .join(","),
+                ),
             ]),
         })
         .map_err(mcap_err(path))?;
@@ -92,7 +134,8 @@ pub fn record(opts: &RecordOptions) -> anyhow::Result<RecordSummary> {
 
     println!(
         "{}",
-        serde_json::json!({"recording": path, "topics": opts.topics})
+        serde_json::json!({"recording": path, "topics": opts.topics,
+            "views": view_list.iter().map(|v| v.topic()).collect::<Vec<_>>()})
     );
     std::io::stdout().flush().ok();
     tracing::info!(file = %path.display(), topics = ?opts.topics, "recording");
@@ -108,6 +151,7 @@ pub fn record(opts: &RecordOptions) -> anyhow::Result<RecordSummary> {
         Some(Duration::from_millis(100)),
         || -> anyhow::Result<_> {
             for (i, s) in subs.iter().enumerate() {
+                let topic = s.info().service;
                 s.drain(&mut |h, payload, received_ns| {
                     if result.is_err() {
                         return;
@@ -126,6 +170,30 @@ pub fn record(opts: &RecordOptions) -> anyhow::Result<RecordSummary> {
                         Ok(()) => counts[i] += 1,
                         Err(e) => result = Err(mcap_err(path)(e)),
                     }
+                    if view_channels.is_empty() || result.is_err() {
+                        return;
+                    }
+                    converter.convert(
+                        topic,
+                        h,
+                        payload,
+                        &|v| view_list.contains(&v),
+                        &mut |v, bytes| {
+                            let Some((channel_id, n)) = view_channels.get_mut(&v) else {
+                                return;
+                            };
+                            let header = MessageHeader {
+                                channel_id: *channel_id,
+                                sequence: *n as u32,
+                                log_time: received_ns,
+                                publish_time,
+                            };
+                            match writer.write_to_known_channel(&header, bytes) {
+                                Ok(()) => *n += 1,
+                                Err(e) => result = Err(mcap_err(path)(e)),
+                            }
+                        },
+                    );
                 });
             }
             if result.is_err() {
@@ -155,5 +223,10 @@ pub fn record(opts: &RecordOptions) -> anyhow::Result<RecordSummary> {
         lost: subs.iter().map(|s| (s.info().service, s.lost())).collect(),
         duration_s: (started.elapsed().as_secs_f64() * 100.0).round() / 100.0,
         bytes,
+        views: view_channels
+            .iter()
+            .map(|(v, (_, n))| (v.topic(), *n))
+            .collect(),
+        view_dropped: converter.dropped().clone(),
     })
 }

@@ -295,6 +295,11 @@ fn channel_use(
     publishers: &mut Vec<Box<dyn AnyPublisher>>,
 ) -> anyhow::Result<Result<usize, String>> {
     let c = &m.channel;
+    if crate::views::is_view_channel(&c.metadata) {
+        return Ok(Err(
+            "Foxglove view channel (not replayed: its topic's raw channel is)".into(),
+        ));
+    }
     if let Some(t) = &opts.topics
         && !t.contains(&c.topic.as_str())
     {
@@ -333,6 +338,8 @@ pub fn info(path: &Path) -> anyhow::Result<serde_json::Value> {
     struct Ch {
         encoding: String,
         schema: Option<String>,
+        schema_encoding: Option<String>,
+        view_of: Option<String>,
         messages: u64,
         first: u64,
         last: u64,
@@ -344,6 +351,8 @@ pub fn info(path: &Path) -> anyhow::Result<serde_json::Value> {
             .or_insert_with(|| Ch {
                 encoding: m.channel.message_encoding.clone(),
                 schema: m.channel.schema.as_ref().map(|s| s.name.clone()),
+                schema_encoding: m.channel.schema.as_ref().map(|s| s.encoding.clone()),
+                view_of: m.channel.metadata.get(crate::views::VIEW_OF_KEY).cloned(),
                 first: m.log_time,
                 ..Ch::default()
             });
@@ -352,8 +361,19 @@ pub fn info(path: &Path) -> anyhow::Result<serde_json::Value> {
         c.last = c.last.max(m.log_time);
         Ok(true)
     })?;
+    // Foxglove view channels apart: they are for looking at, not for replay.
+    let views: Vec<_> = channels
+        .iter()
+        .filter(|(_, c)| c.view_of.is_some())
+        .map(|(t, c)| {
+            json!({"topic": t, "message_encoding": c.encoding, "schema": c.schema,
+                "schema_encoding": c.schema_encoding, "view_of": c.view_of,
+                "messages": c.messages})
+        })
+        .collect();
     let list: Vec<_> = channels
         .iter()
+        .filter(|(_, c)| c.view_of.is_none())
         .map(|(t, c)| {
             let why = format::incompatibility(t, &c.encoding, c.schema.as_deref());
             json!({"topic": t, "message_encoding": c.encoding, "schema": c.schema,
@@ -366,7 +386,7 @@ pub fn info(path: &Path) -> anyhow::Result<serde_json::Value> {
     Ok(json!({
         "file": path, "complete": end.truncated.is_none(), "truncated": end.truncated,
         "messages": end.messages, "duration_s": last.saturating_sub(first) as f64 / 1e9,
-        "channels": list,
+        "channels": list, "views": views,
     }))
 }
 
@@ -454,9 +474,18 @@ pub fn dump(
             Some(h) => json!({"topic": t, "log_time_ns": m.log_time,
                 "publish_time_ns": m.publish_time, "sequence": m.sequence,
                 "header": header_json(&h), "payload": payload_json(t, &m.data[HEADER_BYTES..])}),
-            None => json!({"topic": t, "log_time_ns": m.log_time,
-                "publish_time_ns": m.publish_time, "sequence": m.sequence,
-                "message_encoding": m.channel.message_encoding, "bytes": m.data.len()}),
+            None => {
+                let mut line = json!({"topic": t, "log_time_ns": m.log_time,
+                    "publish_time_ns": m.publish_time, "sequence": m.sequence,
+                    "message_encoding": m.channel.message_encoding, "bytes": m.data.len()});
+                // The JSON views' messages as they are (events, decisions).
+                if m.channel.message_encoding == "json"
+                    && let Ok(v) = serde_json::from_slice::<serde_json::Value>(&m.data)
+                {
+                    line["json"] = v;
+                }
+                line
+            }
         };
         writeln!(out, "{line}").context("writing to stdout")?;
         Ok(true)
