@@ -139,6 +139,51 @@ impl Proc {
         (p, kept)
     }
 
+    /// Starts workspace binary `name` (logs at info, stdout discarded) and returns once it
+    /// logged `ready_log` (if any) and then sleeps in its wait set (state S in /proc, 10 polls
+    /// in a row): a service that loads a model slowly on a loaded machine misses no early
+    /// sample.
+    pub fn start_ready(name: &str, args: &[&str], ready_log: Option<&'static str>) -> Proc {
+        use std::io::BufRead as _;
+        let mut cmd = Command::new(bin(name));
+        cmd.args(args)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        let mut p = Proc::spawn(name, cmd);
+        let stderr = p.child.stderr.take().expect("stderr is piped");
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stderr)
+                .lines()
+                .map_while(Result::ok)
+            {
+                eprintln!("{line}");
+                if ready_log.is_some_and(|r| line.contains(r)) {
+                    let _ = tx.send(());
+                }
+            }
+        });
+        if ready_log.is_some() {
+            rx.recv_timeout(Duration::from_secs(120))
+                .unwrap_or_else(|_| panic!("{name} did not log {ready_log:?}"));
+        }
+        let pid = p.pid();
+        let mut sleeping = 0;
+        wait_for(Duration::from_secs(60), || {
+            let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+            let state = stat
+                .rsplit(')')
+                .next()
+                .and_then(|r| r.split_whitespace().next());
+            sleeping = if state == Some("S") { sleeping + 1 } else { 0 };
+            std::thread::sleep(Duration::from_millis(20));
+            (sleeping >= 10).then_some(())
+        })
+        .unwrap_or_else(|| panic!("{name} never went idle"));
+        p
+    }
+
     pub fn pid(&self) -> u32 {
         self.child.id()
     }

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use foxglove::{Events, images, start_ready};
+use foxglove::{Events, images};
 use refsense_tests::pipeline::write_whistle_wav;
 use refsense_tests::{Proc, isolate, json_lines};
 use refsense_transport::Transport;
@@ -72,13 +72,13 @@ fn a_recorded_run_has_foxglove_views_that_an_independent_reader_decodes() {
 
     let transport = Transport::new("foxglove-record-test").unwrap();
     let mut events = Events::new(&transport);
-    let _inference = start_ready(
+    let _inference = Proc::start_ready(
         "whistle-inference",
         &["run", "--max-event-s", "0.3", "--refractory-s", "0.05"],
         Some("model loaded"),
     );
-    let _feature = start_ready("audio-feature", &[], None);
-    let _pose = start_ready(
+    let _feature = Proc::start_ready("audio-feature", &[], None);
+    let _pose = Proc::start_ready(
         "pose-inference",
         &["run", "--roi", "full"],
         Some("recognising referee gestures"),

@@ -4,7 +4,7 @@
 //! Files that are not MCAP, cut short or missing are reported by name.
 
 use std::io::{BufRead as _, BufReader};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 
 use refsense_msgs::WhistleEvent;
@@ -21,46 +21,6 @@ fn observe(args: &[&str]) -> std::process::Output {
         .expect("run observe (build it with `cargo build --workspace --bins`)")
 }
 
-/// Starts a service and returns once it is ready: its stderr showed `ready_log` (if any) and it
-/// then sleeps in its wait set (state S in /proc, 10 polls in a row): a model that loads slowly
-/// on a loaded machine must not miss the first samples.
-fn start_ready(name: &str, args: &[&str], ready_log: Option<&'static str>) -> Proc {
-    let mut cmd = Command::new(bin(name));
-    cmd.args(args)
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
-    let mut p = Proc::spawn(name, cmd);
-    let stderr = p.child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            eprintln!("{line}");
-            if ready_log.is_some_and(|r| line.contains(r)) {
-                let _ = tx.send(());
-            }
-        }
-    });
-    let pid = p.pid();
-    if ready_log.is_some() {
-        rx.recv_timeout(Duration::from_secs(120))
-            .unwrap_or_else(|_| panic!("{name} did not log {ready_log:?}"));
-    }
-    let mut sleeping = 0;
-    wait_for(Duration::from_secs(60), || {
-        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-        let state = stat
-            .rsplit(')')
-            .next()
-            .and_then(|r| r.split_whitespace().next());
-        sleeping = if state == Some("S") { sleeping + 1 } else { 0 };
-        std::thread::sleep(Duration::from_millis(20));
-        (sleeping >= 10).then_some(())
-    })
-    .unwrap_or_else(|| panic!("{name} never went idle"));
-    p
-}
-
 #[test]
 fn a_recorded_whistle_run_replays_into_the_same_whistle_events() {
     isolate("recordA");
@@ -71,8 +31,8 @@ fn a_recorded_whistle_run_replays_into_the_same_whistle_events() {
     let rec = dir.path().join("run.mcap");
 
     // Run 1: the live pipeline, recorded.
-    let inference = start_ready("whistle-inference", &["run"], Some("model loaded"));
-    let feature = start_ready("audio-feature", &[], None);
+    let inference = Proc::start_ready("whistle-inference", &["run"], Some("model loaded"));
+    let feature = Proc::start_ready("audio-feature", &[], None);
     let mut recorder = Proc::start(
         "observe",
         &[
@@ -138,8 +98,8 @@ fn a_recorded_whistle_run_replays_into_the_same_whistle_events() {
     let transport = Transport::new("record-replay-test").unwrap();
     let events = transport.subscriber::<WhistleEvent>().unwrap();
     let spectra = transport.subscriber::<refsense_msgs::Spectrum>().unwrap();
-    let _inference = start_ready("whistle-inference", &["run"], Some("model loaded"));
-    let _feature = start_ready("audio-feature", &[], None);
+    let _inference = Proc::start_ready("whistle-inference", &["run"], Some("model loaded"));
+    let _feature = Proc::start_ready("audio-feature", &[], None);
     let replay = observe(&[
         "replay",
         rec.to_str().unwrap(),

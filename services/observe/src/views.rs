@@ -622,6 +622,29 @@ impl Converter {
         out(View::Log, &self.buf);
     }
 
+    /// The shared part of the three event views: reads a `T` when its JSON view or the log is
+    /// wanted, emits the JSON view (`json` builds it), and returns the event when a log line
+    /// is wanted.
+    fn event<T: Topic + Default>(
+        &mut self,
+        p: &[u8],
+        json_view: View,
+        wanted: &dyn Fn(View) -> bool,
+        out: &mut dyn FnMut(View, &[u8]),
+        json: impl FnOnce(&T) -> Result<serde_json::Value, String>,
+    ) -> Result<Option<T>, String> {
+        let (json_wanted, log_wanted) = (wanted(json_view), wanted(View::Log));
+        if !json_wanted && !log_wanted {
+            return Ok(None);
+        }
+        let e: T = read(p)?;
+        if json_wanted {
+            let v = json(&e)?;
+            self.emit_json(json_view, &v, out);
+        }
+        Ok(log_wanted.then_some(e))
+    }
+
     fn whistle(
         &mut self,
         h: &Header,
@@ -629,41 +652,36 @@ impl Converter {
         wanted: &dyn Fn(View) -> bool,
         out: &mut dyn FnMut(View, &[u8]),
     ) -> Result<(), String> {
-        let (json_view, log_view) = (wanted(View::Whistle), wanted(View::Log));
-        if !json_view && !log_view {
-            return Ok(());
-        }
-        let e: WhistleEvent = read(p)?;
-        let kind = if e.is_onset() { "onset" } else { "whole" };
-        let duration_s = e.end_ns.saturating_sub(e.start_ns) as f64 / 1e9;
-        if json_view {
-            let v = json!({
-                "kind": kind, "start_ns": e.start_ns, "end_ns": e.end_ns,
-                "duration_s": duration_s, "confidence": e.confidence,
+        let kind = |e: &WhistleEvent| if e.is_onset() { "onset" } else { "whole" };
+        let duration_s = |e: &WhistleEvent| e.end_ns.saturating_sub(e.start_ns) as f64 / 1e9;
+        let logged = self.event(p, View::Whistle, wanted, out, |e: &WhistleEvent| {
+            Ok(json!({
+                "kind": kind(e), "start_ns": e.start_ns, "end_ns": e.end_ns,
+                "duration_s": duration_s(e), "confidence": e.confidence,
                 "channel_mask": e.channel_mask, "channels_used": e.channels_used,
                 "channels_voted": e.channels_voted(), "peak_frequency_hz": e.peak_frequency_hz,
                 "azimuth_rad": e.azimuth(), "direction_confidence": e.direction_confidence,
                 "distance_m": e.distance(), "coherence": e.coherence, "level_db": e.level_db,
                 "seq": h.seq, "capture_ns": h.capture_ns,
-            });
-            self.emit_json(View::Whistle, &v, out);
+            }))
+        })?;
+        let Some(e) = logged else { return Ok(()) };
+        let mut msg = format!(
+            "whistle {}: {:.2} s, confidence {:.2}, {:.0} Hz, {} of {} mics",
+            kind(&e),
+            duration_s(&e),
+            e.confidence,
+            e.peak_frequency_hz,
+            e.channels_voted(),
+            e.channels_used
+        );
+        if let Some(a) = e.azimuth() {
+            msg.push_str(&format!(", azimuth {:.0} deg", a.to_degrees()));
         }
-        if log_view {
-            let mut msg = format!(
-                "whistle {kind}: {duration_s:.2} s, confidence {:.2}, {:.0} Hz, {} of {} mics",
-                e.confidence,
-                e.peak_frequency_hz,
-                e.channels_voted(),
-                e.channels_used
-            );
-            if let Some(a) = e.azimuth() {
-                msg.push_str(&format!(", azimuth {:.0} deg", a.to_degrees()));
-            }
-            if let Some(d) = e.distance() {
-                msg.push_str(&format!(", ~{d:.1} m"));
-            }
-            self.emit_log(h, "whistle-inference", log::Level::Info, msg, out);
+        if let Some(d) = e.distance() {
+            msg.push_str(&format!(", ~{d:.1} m"));
         }
+        self.emit_log(h, "whistle-inference", log::Level::Info, msg, out);
         Ok(())
     }
 
@@ -674,29 +692,26 @@ impl Converter {
         wanted: &dyn Fn(View) -> bool,
         out: &mut dyn FnMut(View, &[u8]),
     ) -> Result<(), String> {
-        let (json_view, log_view) = (wanted(View::Gesture), wanted(View::Log));
-        if !json_view && !log_view {
-            return Ok(());
-        }
-        let g: GestureEvent = read(p)?;
-        let name = Gesture::from_code(g.gesture)
-            .map(Gesture::name)
-            .ok_or_else(|| format!("gesture: unknown code {}", g.gesture))?;
-        if json_view {
-            let v = json!({
-                "gesture": name, "first_frame_ns": g.first_frame_ns,
+        let name = |g: &GestureEvent| {
+            Gesture::from_code(g.gesture)
+                .map(Gesture::name)
+                .ok_or_else(|| format!("gesture: unknown code {}", g.gesture))
+        };
+        let logged = self.event(p, View::Gesture, wanted, out, |g: &GestureEvent| {
+            Ok(json!({
+                "gesture": name(g)?, "first_frame_ns": g.first_frame_ns,
                 "last_frame_ns": g.last_frame_ns, "frames": g.frames,
                 "probability": g.probability, "seq": h.seq, "capture_ns": h.capture_ns,
-            });
-            self.emit_json(View::Gesture, &v, out);
-        }
-        if log_view {
-            let msg = format!(
-                "gesture {name}: {} frames, probability {:.2}",
-                g.frames, g.probability
-            );
-            self.emit_log(h, "pose-inference", log::Level::Info, msg, out);
-        }
+            }))
+        })?;
+        let Some(g) = logged else { return Ok(()) };
+        let msg = format!(
+            "gesture {}: {} frames, probability {:.2}",
+            name(&g)?,
+            g.frames,
+            g.probability
+        );
+        self.emit_log(h, "pose-inference", log::Level::Info, msg, out);
         Ok(())
     }
 
@@ -707,19 +722,15 @@ impl Converter {
         wanted: &dyn Fn(View) -> bool,
         out: &mut dyn FnMut(View, &[u8]),
     ) -> Result<(), String> {
-        let (json_view, log_view) = (wanted(View::Decision), wanted(View::Log));
-        if !json_view && !log_view {
-            return Ok(());
-        }
-        let d: GameStateDecision = read(p)?;
-        if json_view {
+        let logged = self.event(p, View::Decision, wanted, out, |d: &GameStateDecision| {
             // observe does not know the player number: 0.
             let published = h.stages().last().map_or(h.capture_ns, |s| s.published_ns);
             let mut v = d.to_json(0, published);
             v["seq"] = json!(h.seq);
             v["capture_ns"] = json!(h.capture_ns);
-            self.emit_json(View::Decision, &v, out);
-        }
+            Ok(v)
+        })?;
+        let Some(d) = logged else { return Ok(()) };
         let key = (
             d.state,
             d.gc_state,
@@ -728,31 +739,32 @@ impl Converter {
             d.kicking_team,
             d.stopped,
         );
-        if log_view && self.last_decision != Some(key) {
-            let level = if self.last_decision.is_some_and(|k| k.0 != d.state) {
-                log::Level::Warning
-            } else {
-                log::Level::Info
-            };
-            self.last_decision = Some(key);
-            let mut msg = format!(
-                "decision {} ({}; GameController {}), confidence {:.2}",
-                d.state_name(),
-                d.source_name(),
-                d.gc_state_name(),
-                d.confidence
-            );
-            if d.set_play != 0 {
-                msg.push_str(&format!(
-                    ", set play {} by team {}",
-                    d.set_play, d.kicking_team
-                ));
-            }
-            if d.stopped != 0 {
-                msg.push_str(", play stopped");
-            }
-            self.emit_log(h, "team-comms", level, msg, out);
+        if self.last_decision == Some(key) {
+            return Ok(());
         }
+        let level = if self.last_decision.is_some_and(|k| k.0 != d.state) {
+            log::Level::Warning
+        } else {
+            log::Level::Info
+        };
+        self.last_decision = Some(key);
+        let mut msg = format!(
+            "decision {} ({}; GameController {}), confidence {:.2}",
+            d.state_name(),
+            d.source_name(),
+            d.gc_state_name(),
+            d.confidence
+        );
+        if d.set_play != 0 {
+            msg.push_str(&format!(
+                ", set play {} by team {}",
+                d.set_play, d.kicking_team
+            ));
+        }
+        if d.stopped != 0 {
+            msg.push_str(", play stopped");
+        }
+        self.emit_log(h, "team-comms", level, msg, out);
         Ok(())
     }
 }

@@ -119,19 +119,20 @@ fn the_cpp_example_follows_a_whistle_to_a_decision_and_its_pose_turns_the_kick_i
     config.push_str("[whistle]\nmin_robots = 1\n");
     std::fs::write(&f.team_config, config).unwrap();
     let team = f.team_config.to_str().unwrap();
-    let _team_comms = Proc::start("team-comms", &["run", "--config", team]);
+    let _team_comms = Proc::start_ready("team-comms", &["run", "--config", team], None);
     let models = models_dir();
-    let _features = Proc::start("audio-feature", &[]);
+    let _features = Proc::start_ready("audio-feature", &[], None);
     let whistle_model = models.join("whistle/whistle-ckcnn-tiny.onnx");
-    let _whistle = Proc::start(
+    let _whistle = Proc::start_ready(
         "whistle-inference",
         &["--model", whistle_model.to_str().unwrap()],
+        Some("model loaded"),
     );
     let movenet = models.join("movenet/movenet-singlepose-lightning-v4.onnx");
     let gesture_model = models.join("gesture/gesture-mlp.onnx");
     // The referee region of gesture_event.rs (image pixels x 0.75: capture fits the 360x640
     // frames into 640x480).
-    let _pose = Proc::start(
+    let _pose = Proc::start_ready(
         "pose-inference",
         &[
             "run",
@@ -146,6 +147,7 @@ fn the_cpp_example_follows_a_whistle_to_a_decision_and_its_pose_turns_the_kick_i
             "--max-gap-ms",
             "1000",
         ],
+        None,
     );
 
     let mut cmd = Command::new(&exe);
@@ -164,8 +166,6 @@ fn the_cpp_example_follows_a_whistle_to_a_decision_and_its_pose_turns_the_kick_i
     follow.expect("the GameController's SET through team-comms", 20, |v| {
         decision(v).is_some_and(|d| d["gc_state"] == "SET")
     });
-    // The services were given time to load their models while team-comms started.
-    std::thread::sleep(Duration::from_secs(2));
     let _capture_audio = Proc::start(
         "capture",
         &["--wav", f.wav.to_str().unwrap(), "--pace", "realtime"],

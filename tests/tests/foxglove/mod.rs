@@ -1,56 +1,13 @@
-//! What the Foxglove tests (`foxglove_record.rs`, `foxglove_live.rs`) share: starting a service
-//! once it is ready, the test's own event and decision publishers, and the test input.
+//! What the Foxglove tests (`foxglove_record.rs`, `foxglove_live.rs`) share: the test's own
+//! event and decision publishers, and the test input.
 
 // Each test file uses a part of it.
 #![allow(dead_code)]
 
-use std::io::{BufRead as _, BufReader};
 use std::path::Path;
-use std::process::{Command, Stdio};
-use std::time::Duration;
 
 use refsense_msgs::{GameStateDecision, GestureEvent, Header, Stage, WhistleEvent, monotonic_ns};
-use refsense_tests::{Proc, bin, wait_for};
 use refsense_transport::{Publisher, Transport};
-
-/// Starts a service and returns once it logged `ready_log` (if any) and then sleeps in its wait
-/// set (state S in /proc, 10 polls in a row), so it misses no early sample.
-pub fn start_ready(name: &str, args: &[&str], ready_log: Option<&'static str>) -> Proc {
-    let mut cmd = Command::new(bin(name));
-    cmd.args(args)
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
-    let mut p = Proc::spawn(name, cmd);
-    let stderr = p.child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            eprintln!("{line}");
-            if ready_log.is_some_and(|r| line.contains(r)) {
-                let _ = tx.send(());
-            }
-        }
-    });
-    let pid = p.pid();
-    if ready_log.is_some() {
-        rx.recv_timeout(Duration::from_secs(120))
-            .unwrap_or_else(|_| panic!("{name} did not log {ready_log:?}"));
-    }
-    let mut sleeping = 0;
-    wait_for(Duration::from_secs(60), || {
-        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-        let state = stat
-            .rsplit(')')
-            .next()
-            .and_then(|r| r.split_whitespace().next());
-        sleeping = if state == Some("S") { sleeping + 1 } else { 0 };
-        std::thread::sleep(Duration::from_millis(20));
-        (sleeping >= 10).then_some(())
-    })
-    .unwrap_or_else(|| panic!("{name} never went idle"));
-    p
-}
 
 /// Stands in for whistle-inference / pose-inference / team-comms where a test needs an event
 /// or a decision without the model or the network behind it.
