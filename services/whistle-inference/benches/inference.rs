@@ -1,5 +1,6 @@
 //! Per-frame inference time, single thread: the shipped model next to the previously shipped
-//! `small` model and the paper-reference model, in one run. Input: real feature frames of the demo scene (crowd, gear whine, beep,
+//! `small` model and the paper-reference model, each with both engines (refsense's direct
+//! runner and tract) side by side, in one run. Input: real feature frames of the demo scene (crowd, gear whine, beep,
 //! whistles). Prints a summary table (median of 2000 single-frame calls each, plus the batched
 //! 4-channel call per frame and the MACs from MANIFEST.toml), then the criterion groups.
 //!
@@ -11,6 +12,7 @@ use std::time::Instant;
 use criterion::{Criterion, criterion_group, criterion_main};
 use refsense_dsp::{BINS, DEFAULT_HOP, FeatureStream, MODEL_SAMPLE_RATE_HZ};
 use whistle_inference::manifest::Manifest;
+use whistle_inference::model::Engine;
 use whistle_inference::{DEFAULT_MODEL, PREVIOUS_MODEL, REFERENCE_MODEL, WhistleModel};
 
 fn frames() -> Vec<[f32; BINS]> {
@@ -57,29 +59,12 @@ fn median_us(mut f: impl FnMut(), n: usize) -> f64 {
 
 fn summary(frames: &[[f32; BINS]]) {
     println!(
-        "\n| model | median per frame, batch 1 | per frame in a 4-channel batch | MACs/frame |"
+        "\n| model | engine | median per frame, batch 1 | per frame in a 4-channel batch | tract / direct (4-channel) | MACs/frame |"
     );
-    println!("|---|---|---|---|");
+    println!("|---|---|---|---|---|---|");
     for (name, path) in models() {
         let mut m = WhistleModel::load(path).unwrap();
         m.warm_up(4).unwrap();
-        let mut i = 0;
-        let one = median_us(
-            || {
-                i = (i + 1) % frames.len();
-                std::hint::black_box(m.infer_one(&frames[i]).unwrap());
-            },
-            2000,
-        );
-        let mut out = Vec::new();
-        let four = median_us(
-            || {
-                i = (i + 4) % (frames.len() - 4);
-                m.infer(&frames[i..i + 4], &mut out).unwrap();
-                std::hint::black_box(&out);
-            },
-            1000,
-        ) / 4.0;
         let macs = Manifest::beside(Path::new(path))
             .and_then(|p| Manifest::read(&p).ok())
             .and_then(|mf| {
@@ -87,12 +72,48 @@ fn summary(frames: &[[f32; BINS]]) {
                     .and_then(|(_, e)| e.macs_per_frame)
             })
             .map_or("n/a (no manifest)".to_string(), |m| m.to_string());
-        println!(
-            "| {name} ({}) | {:.4} ms | {:.4} ms | {macs} |",
-            Path::new(path).file_name().unwrap().to_string_lossy(),
-            one / 1e3,
-            four / 1e3
-        );
+        let mut out = Vec::new();
+        let mut i = 0;
+        // Interleaved, so both engines see the same machine load.
+        let mut rows = Vec::new();
+        for engine in [Engine::Direct, Engine::Tract] {
+            let mut run = |batch: &[[f32; BINS]], out: &mut Vec<f32>| match engine {
+                Engine::Direct => m.infer(batch, out).unwrap(),
+                Engine::Tract => m.infer_tract(batch, out).unwrap(),
+            };
+            let one = median_us(
+                || {
+                    i = (i + 1) % frames.len();
+                    run(std::slice::from_ref(&frames[i]), &mut out);
+                    std::hint::black_box(&out);
+                },
+                2000,
+            );
+            let four = median_us(
+                || {
+                    i = (i + 4) % (frames.len() - 4);
+                    run(&frames[i..i + 4], &mut out);
+                    std::hint::black_box(&out);
+                },
+                1000,
+            ) / 4.0;
+            rows.push((engine, one, four));
+        }
+        let ratio = rows[1].2 / rows[0].2;
+        for (engine, one, four) in rows {
+            println!(
+                "| {name} ({}) | {} | {:.4} ms | {:.4} ms | {} | {macs} |",
+                Path::new(path).file_name().unwrap().to_string_lossy(),
+                engine.name(),
+                one / 1e3,
+                four / 1e3,
+                if engine == Engine::Tract {
+                    format!("{ratio:.2}")
+                } else {
+                    "-".into()
+                },
+            );
+        }
     }
     println!();
 }
@@ -116,6 +137,13 @@ fn bench(c: &mut Criterion) {
             b.iter(|| {
                 i = (i + 4) % (frames.len() - 4);
                 m.infer(&frames[i..i + 4], &mut out).unwrap();
+                out[0]
+            })
+        });
+        g.bench_function(format!("{name}/tract/batch4_(4 frames)"), |b| {
+            b.iter(|| {
+                i = (i + 4) % (frames.len() - 4);
+                m.infer_tract(&frames[i..i + 4], &mut out).unwrap();
                 out[0]
             })
         });

@@ -4,6 +4,7 @@
 //! live `audio-feature` service.
 
 pub mod detector;
+pub mod direct;
 pub mod direction;
 pub mod eval;
 pub mod hall;

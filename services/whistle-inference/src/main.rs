@@ -99,7 +99,13 @@ impl DetectorArgs {
         c.refractory_s = self.refractory_s.unwrap_or(c.refractory_s);
         c.max_event_s = self.max_event_s.unwrap_or(c.max_event_s);
         let model = WhistleModel::load(&path)?;
-        tracing::info!(model = %path.display(), settings = %source, config = ?c, "model loaded");
+        tracing::info!(
+            model = %path.display(),
+            engine = model.engine().name(),
+            settings = %source,
+            config = ?c,
+            "model loaded"
+        );
         let mut det = Detector::new(model, c);
         if let Some(m) = &self.mic_positions {
             det.direction_config.mics = m.clone();

@@ -1,8 +1,14 @@
 //! The whistle CKCNN, run with tract. Contract (`models/whistle/README.md`): input `spectrum`
 //! f32 `[N, 513]` (N dynamic), output `probability` f32 `[N, 1]`, sigmoid applied.
 //!
-//! One optimised plan per batch size is built on first use (tract runs fixed shapes fastest):
-//! the live path batches all channels of a frame in one call (N = channels).
+//! Two engines run it, chosen at load:
+//! - [`crate::direct::DirectModel`], refsense's own runner of the graph (the channels of a frame
+//!   as SIMD lanes): used when it can run the graph and agrees with tract to 1e-5 on a fixed
+//!   set of frames at load;
+//! - tract, one optimised plan per batch size built on first use (tract runs fixed shapes
+//!   fastest), otherwise, or when `REFSENSE_WHISTLE_ENGINE=tract`.
+//!
+//! The live path batches all channels of a frame in one call (N = channels).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -20,8 +26,32 @@ pub const MAX_BATCH: usize = 8;
 pub const CONTRACT: &str =
     "input `spectrum` f32 [N, 513] (N dynamic) and output `probability` f32 [N, 1]";
 
+/// Which engine runs the model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Engine {
+    Direct,
+    Tract,
+}
+
+impl Engine {
+    pub fn name(self) -> &'static str {
+        match self {
+            Engine::Direct => "direct",
+            Engine::Tract => "tract",
+        }
+    }
+}
+
+/// Chooses the engine: `auto` (default), `direct` (an error if it cannot run the model) or
+/// `tract`.
+pub const ENGINE_ENV: &str = "REFSENSE_WHISTLE_ENGINE";
+
+/// Largest difference to tract the direct engine may show on the check frames.
+pub const DIRECT_TOLERANCE: f32 = 1e-5;
+
 pub struct WhistleModel {
     path: PathBuf,
+    direct: Option<crate::direct::DirectModel>,
     /// Typed model with the symbolic batch axis `N`.
     typed: TypedModel,
     batch: Symbol,
@@ -51,13 +81,61 @@ impl WhistleModel {
         let n = typed.sym("N");
         let mut m = WhistleModel {
             path,
+            direct: None,
             typed,
             batch: n,
             plans: vec![None; MAX_BATCH + 1],
             input: Vec::with_capacity(MAX_BATCH * BINS),
         };
         m.plan(1)?;
+        let wanted = std::env::var(ENGINE_ENV).unwrap_or_else(|_| "auto".into());
+        match wanted.as_str() {
+            "tract" => {}
+            "auto" | "direct" => match m.checked_direct() {
+                Ok(d) => m.direct = Some(d),
+                Err(e) if wanted == "direct" => return Err(e),
+                Err(e) => tracing::warn!(
+                    model = %m.path.display(),
+                    error = format!("{e:#}"),
+                    "running the whistle model with tract: the direct engine cannot"
+                ),
+            },
+            other => bail!("{ENGINE_ENV}={other:?}: expected auto, direct or tract"),
+        }
         Ok(m)
+    }
+
+    /// The direct engine for this model, if it runs the graph and agrees with tract on
+    /// [`check_frames`].
+    fn checked_direct(&mut self) -> anyhow::Result<crate::direct::DirectModel> {
+        let mut d = crate::direct::DirectModel::load(&self.path, BINS)?;
+        let frames = check_frames();
+        let mut want = Vec::new();
+        self.infer_tract(&frames, &mut want)?;
+        let mut got = Vec::new();
+        d.infer(&frames, &mut got);
+        let worst = want
+            .iter()
+            .zip(&got)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        if got.len() != want.len() || got.iter().any(|v| !v.is_finite()) || worst > DIRECT_TOLERANCE
+        {
+            bail!(
+                "{}: the direct engine differs from tract by {worst:e} (> {DIRECT_TOLERANCE:e}) on the check frames",
+                self.path.display()
+            );
+        }
+        Ok(d)
+    }
+
+    /// The engine that runs [`WhistleModel::infer`].
+    pub fn engine(&self) -> Engine {
+        if self.direct.is_some() {
+            Engine::Direct
+        } else {
+            Engine::Tract
+        }
     }
 
     pub fn path(&self) -> &Path {
@@ -84,8 +162,21 @@ impl WhistleModel {
         self.plan(batch.clamp(1, MAX_BATCH)).map(drop)
     }
 
-    /// Whistle probability of every frame, in one call per up to [`MAX_BATCH`] frames.
+    /// Whistle probability of every frame.
     pub fn infer(&mut self, frames: &[[f32; BINS]], out: &mut Vec<f32>) -> anyhow::Result<()> {
+        if let Some(d) = &mut self.direct {
+            d.infer(frames, out);
+            return Ok(());
+        }
+        self.infer_tract(frames, out)
+    }
+
+    /// [`WhistleModel::infer`] with tract, in one call per up to [`MAX_BATCH`] frames.
+    pub fn infer_tract(
+        &mut self,
+        frames: &[[f32; BINS]],
+        out: &mut Vec<f32>,
+    ) -> anyhow::Result<()> {
         out.clear();
         for chunk in frames.chunks(MAX_BATCH) {
             let plan = self.plan(chunk.len())?;
@@ -115,4 +206,28 @@ impl WhistleModel {
         self.infer(std::slice::from_ref(frame), &mut out)?;
         Ok(out[0])
     }
+}
+
+/// The frames both engines run at load: features in [0, 1] as `FEATURES.md` defines them
+/// (silence, full scale, noise, a tone ridge over noise, a ramp).
+pub fn check_frames() -> Vec<[f32; BINS]> {
+    let mut state = 0x2545_f491_u32;
+    let mut noise = move || {
+        state ^= state << 13;
+        state ^= state >> 17;
+        state ^= state << 5;
+        (state >> 8) as f32 / (1u32 << 24) as f32
+    };
+    let mut frames = vec![[0.0; BINS], [1.0; BINS]];
+    for level in [0.2f32, 0.5, 0.8] {
+        frames.push(core::array::from_fn(|_| level * noise()));
+    }
+    for ridge in [70usize, 100, 140] {
+        frames.push(core::array::from_fn(|i| {
+            let d = (i as f32 - ridge as f32) / 2.0;
+            (0.3 * noise() + 0.7 * (-d * d).exp()).min(1.0)
+        }));
+    }
+    frames.push(core::array::from_fn(|i| i as f32 / (BINS - 1) as f32));
+    frames
 }

@@ -1,4 +1,6 @@
-//! tract vs the training framework's reference vectors, and model load errors.
+//! Both engines (refsense's direct runner and tract) vs the training framework's reference
+//! vectors, the two engines against each other over many inputs and every batch size, and
+//! model load errors.
 
 mod common;
 
@@ -6,6 +8,7 @@ use std::path::Path;
 
 use refsense_dsp::BINS;
 use whistle_inference::WhistleModel;
+use whistle_inference::model::Engine;
 
 #[derive(serde::Deserialize)]
 struct Reference {
@@ -38,23 +41,105 @@ fn check_reference(model_file: &str) {
         .map(|c| c.try_into().unwrap())
         .collect();
     let mut m = WhistleModel::load(&onnx).unwrap();
-    // Batched (as the service runs the channels) and one frame at a time.
+    assert_eq!(
+        m.engine(),
+        Engine::Direct,
+        "{model_file}: the direct engine runs it"
+    );
+    // Batched (as the service runs the channels) and one frame at a time, and tract's.
     let mut batched = Vec::new();
     m.infer(&frames, &mut batched).unwrap();
+    let mut tract = Vec::new();
+    m.infer_tract(&frames, &mut tract).unwrap();
     let mut worst = 0.0f32;
     for (i, f) in frames.iter().enumerate() {
         let single = m.infer_one(f).unwrap();
-        for got in [batched[i], single] {
+        for (engine, got) in [
+            ("direct", batched[i]),
+            ("direct", single),
+            ("tract", tract[i]),
+        ] {
             let err = (got - r.output[i]).abs();
             worst = worst.max(err);
             assert!(
                 err <= 1e-5,
-                "{model_file} frame {i}: tract {got}, reference {}",
+                "{model_file} frame {i}: {engine} {got}, reference {}",
                 r.output[i]
             );
         }
     }
     eprintln!("{model_file}: {k} frames, max abs error {worst:e}");
+}
+
+/// The direct engine against tract over `count` frames of a model (noise of every level, tone
+/// ridges anywhere in the band, sparse spikes, constant frames, the check frames), each frame
+/// in one batch of size 1..=8 in turn (the lanes of a partial group are padding), to 1e-5.
+fn engines_agree(model_file: &str, count: usize) {
+    let onnx = common::models_dir().join(model_file);
+    let mut m = WhistleModel::load(&onnx).unwrap();
+    let mut state = 0x9e37_79b9_u32;
+    let mut rnd = move || {
+        state ^= state << 13;
+        state ^= state >> 17;
+        state ^= state << 5;
+        (state >> 8) as f32 / (1u32 << 24) as f32
+    };
+    let mut frames = whistle_inference::model::check_frames();
+    while frames.len() < count {
+        let level = rnd();
+        let kind = frames.len() % 4;
+        let ridge = 20.0 + rnd() * 480.0;
+        let width = 0.5 + rnd() * 6.0;
+        frames.push(core::array::from_fn(|i| {
+            let x = match kind {
+                0 => level * rnd(),
+                1 => {
+                    let d = (i as f32 - ridge) / width;
+                    0.4 * level * rnd() + (-d * d).exp()
+                }
+                2 => (rnd() > 0.97) as u8 as f32,
+                _ => level,
+            };
+            x.clamp(0.0, 1.0)
+        }));
+    }
+    let (mut direct, mut tract) = (Vec::new(), Vec::new());
+    let mut worst = 0.0f32;
+    let mut start = 0;
+    for n in (1..=8).cycle() {
+        if start >= frames.len() {
+            break;
+        }
+        let chunk = &frames[start..(start + n).min(frames.len())];
+        start += n;
+        m.infer(chunk, &mut direct).unwrap();
+        m.infer_tract(chunk, &mut tract).unwrap();
+        assert_eq!(direct.len(), chunk.len());
+        for (i, (d, t)) in direct.iter().zip(&tract).enumerate() {
+            worst = worst.max((d - t).abs());
+            assert!(
+                (d - t).abs() <= 1e-5,
+                "{model_file} batch {n} frame {i}: direct {d}, tract {t}"
+            );
+        }
+    }
+    eprintln!(
+        "{model_file}: direct vs tract over {} frames, max abs difference {worst:e}",
+        frames.len()
+    );
+}
+
+#[test]
+fn direct_engine_agrees_with_tract_over_many_inputs_and_batch_sizes() {
+    for model in [
+        "whistle-ckcnn-tiny.onnx",
+        "whistle-ckcnn-tiny-v4.onnx",
+        "whistle-ckcnn-small.onnx",
+    ] {
+        engines_agree(model, 2_000);
+    }
+    // The paper's architecture: ~50x the work per frame.
+    engines_agree("whistle-ckcnn-reference.onnx", 200);
 }
 
 #[test]

@@ -1,0 +1,868 @@
+//! The whistle CKCNN without tract: a small interpreter of the exported model's ONNX graph,
+//! for the CPUs that matter (the NAO's SSE-only Atom, the HSL's arm64 boards).
+//!
+//! tract runs the model as a general graph: on the SSE path its plan costs ~2.4 M instructions
+//! per frame for ~0.17 M multiply-adds. This module takes the same ONNX file and runs its few
+//! op kinds (`Slice`, `Unsqueeze`, `MaxPool`, `Conv` 1-D, `Relu`, `Clip`, `Exp`, `Add`, `Sub`,
+//! `ReduceMax`, `Gemm`, `Sigmoid`, `Tanh`, `Constant`) with the batch as the SIMD lanes: four
+//! frames (the four microphones of one STFT frame) go through every op together as `[f32; 4]`
+//! values, so each multiply-add of one frame is one 4-wide vector operation, whatever the
+//! layer's length, with no packing and no dispatch per op. The convolution keeps blocks of
+//! outputs in registers; `exp` is a branch-free polynomial that the compiler vectorises.
+//!
+//! The graph is interpreted as it is in the file (values, shapes and order), not matched
+//! against an expected model, so every CKCNN variant exported by `models/whistle/export.py`
+//! runs; anything else (another op, a padded or strided conv, a slice over the batch) is
+//! refused at load with the node named, and [`crate::model::WhistleModel`] keeps tract.
+//! `WhistleModel` also runs both on a fixed set of frames at load and uses this one only when
+//! they agree to 1e-5.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use anyhow::{Context as _, bail, ensure};
+use tract_onnx::pb;
+use tract_onnx::prelude::Framework as _;
+
+/// Frames per vector: the batch dimension is the SIMD lane.
+pub const LANES: usize = 4;
+type V = [f32; LANES];
+
+/// ONNX `TensorProto` data types used here.
+const FLOAT: i32 = 1;
+const INT64: i32 = 7;
+
+/// A value of the graph: its buffer and its shape without the batch axis.
+#[derive(Debug, Clone)]
+struct Value {
+    buf: usize,
+    dims: Vec<usize>,
+}
+
+impl Value {
+    fn len(&self) -> usize {
+        self.dims.iter().product()
+    }
+}
+
+/// A constant of the graph (initializer or `Constant` node).
+#[derive(Debug, Clone)]
+enum Const {
+    Floats { dims: Vec<usize>, data: Vec<f32> },
+    Ints(Vec<i64>),
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Unary {
+    Relu,
+    Exp,
+    Sigmoid,
+    Tanh,
+    /// Clip to [min, max].
+    Clip(f32, f32),
+    /// `x + c` (Add or Sub with a scalar constant).
+    AddScalar(f32),
+    /// `c - x`.
+    ScalarMinus(f32),
+}
+
+#[derive(Debug)]
+enum Step {
+    /// `dst[c][t - start]` for `t` in `start..end` of `src`'s last axis.
+    SliceLast {
+        src: usize,
+        dst: usize,
+        outer: usize,
+        len_in: usize,
+        start: usize,
+        len_out: usize,
+    },
+    MaxPool {
+        src: usize,
+        dst: usize,
+        channels: usize,
+        len_in: usize,
+        kernel: usize,
+        stride: usize,
+        len_out: usize,
+    },
+    /// 1-D convolution, no padding, stride and dilation 1; `w` is `[cout][cin][k]`.
+    Conv {
+        src: usize,
+        dst: usize,
+        cin: usize,
+        len_in: usize,
+        cout: usize,
+        k: usize,
+        w: Vec<f32>,
+        b: Vec<f32>,
+    },
+    Unary {
+        src: usize,
+        dst: usize,
+        op: Unary,
+    },
+    Add {
+        a: usize,
+        b: usize,
+        dst: usize,
+    },
+    Sub {
+        a: usize,
+        b: usize,
+        dst: usize,
+    },
+    /// Max over the last axis: `[C, L] -> [C]`.
+    ReduceMaxLast {
+        src: usize,
+        dst: usize,
+        channels: usize,
+        len: usize,
+    },
+    /// `dst[o] = b[o] + sum_i w[o][i] * src[i]`.
+    Dense {
+        src: usize,
+        dst: usize,
+        inputs: usize,
+        outputs: usize,
+        w: Vec<f32>,
+        b: Vec<f32>,
+    },
+}
+
+/// A loaded graph, ready to run four frames at a time.
+#[derive(Debug)]
+pub struct DirectModel {
+    steps: Vec<Step>,
+    bufs: Vec<Vec<V>>,
+    input_buf: usize,
+    input_len: usize,
+    output_buf: usize,
+}
+
+fn dims_of(t: &pb::TensorProto) -> anyhow::Result<Vec<usize>> {
+    t.dims
+        .iter()
+        .map(|&d| usize::try_from(d).context("a negative dimension"))
+        .collect()
+}
+
+fn load_const(t: &pb::TensorProto) -> anyhow::Result<Const> {
+    let dims = dims_of(t)?;
+    let n: usize = dims.iter().product();
+    match t.data_type {
+        FLOAT => {
+            let data: Vec<f32> = if !t.raw_data.is_empty() {
+                t.raw_data
+                    .chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                    .collect()
+            } else {
+                t.float_data.clone()
+            };
+            ensure!(data.len() == n, "{n} floats expected, {} found", data.len());
+            Ok(Const::Floats { dims, data })
+        }
+        INT64 => {
+            let data: Vec<i64> = if !t.raw_data.is_empty() {
+                t.raw_data
+                    .chunks_exact(8)
+                    .map(|b| i64::from_le_bytes(b.try_into().expect("8 bytes")))
+                    .collect()
+            } else {
+                t.int64_data.clone()
+            };
+            ensure!(data.len() == n, "{n} int64 expected, {} found", data.len());
+            Ok(Const::Ints(data))
+        }
+        other => bail!("data type {other} (only float and int64 are used)"),
+    }
+}
+
+fn attr<'a>(node: &'a pb::NodeProto, name: &str) -> Option<&'a pb::AttributeProto> {
+    node.attribute.iter().find(|a| a.name == name)
+}
+
+fn ints_attr(node: &pb::NodeProto, name: &str) -> Option<Vec<i64>> {
+    attr(node, name).map(|a| a.ints.clone())
+}
+
+/// Builds the steps of a graph: values by name, shapes followed through every op.
+struct Builder {
+    consts: HashMap<String, Const>,
+    values: HashMap<String, Value>,
+    buf_lens: Vec<usize>,
+    steps: Vec<Step>,
+}
+
+impl Builder {
+    fn new_value(&mut self, dims: Vec<usize>) -> Value {
+        let len = dims.iter().product();
+        self.buf_lens.push(len);
+        Value {
+            buf: self.buf_lens.len() - 1,
+            dims,
+        }
+    }
+
+    fn value(&self, name: &str) -> anyhow::Result<Value> {
+        self.values
+            .get(name)
+            .cloned()
+            .with_context(|| format!("input `{name}` is not a computed value"))
+    }
+
+    fn ints(&self, name: &str) -> anyhow::Result<Vec<i64>> {
+        match self.consts.get(name) {
+            Some(Const::Ints(v)) => Ok(v.clone()),
+            _ => bail!("`{name}` is not an int64 constant"),
+        }
+    }
+
+    fn floats(&self, name: &str) -> anyhow::Result<(&[usize], &[f32])> {
+        match self.consts.get(name) {
+            Some(Const::Floats { dims, data }) => Ok((dims, data)),
+            _ => bail!("`{name}` is not a float constant"),
+        }
+    }
+
+    fn scalar(&self, name: &str) -> Option<f32> {
+        match self.consts.get(name) {
+            Some(Const::Floats { data, .. }) if data.len() == 1 => Some(data[0]),
+            _ => None,
+        }
+    }
+
+    fn unary(&mut self, src: &Value, op: Unary) -> Value {
+        let out = self.new_value(src.dims.clone());
+        self.steps.push(Step::Unary {
+            src: src.buf,
+            dst: out.buf,
+            op,
+        });
+        out
+    }
+
+    /// One ONNX node; `Ok(None)` for a node that makes a constant.
+    fn node(&mut self, n: &pb::NodeProto) -> anyhow::Result<Option<Value>> {
+        let input = |i: usize| n.input.get(i).map(String::as_str).unwrap_or("");
+        let out = match n.op_type.as_str() {
+            "Constant" => {
+                let t = attr(n, "value")
+                    .and_then(|a| a.t.as_ref())
+                    .context("a Constant without a tensor `value`")?;
+                self.consts.insert(n.output[0].clone(), load_const(t)?);
+                return Ok(None);
+            }
+            "Unsqueeze" => {
+                let x = self.value(input(0))?;
+                let axes = match ints_attr(n, "axes") {
+                    Some(a) if !a.is_empty() => a,
+                    _ => self.ints(input(1))?,
+                };
+                let mut full: Vec<usize> = std::iter::once(0).chain(x.dims.clone()).collect();
+                let mut axes: Vec<usize> = axes
+                    .iter()
+                    .map(|&a| {
+                        let rank = (full.len() + axes.len()) as i64;
+                        usize::try_from(if a < 0 { a + rank } else { a })
+                            .context("an axis out of range")
+                    })
+                    .collect::<anyhow::Result<_>>()?;
+                axes.sort_unstable();
+                for a in axes {
+                    ensure!(a >= 1 && a <= full.len(), "unsqueezes the batch axis");
+                    full.insert(a, 1);
+                }
+                // Same data, another shape.
+                Value {
+                    buf: x.buf,
+                    dims: full[1..].to_vec(),
+                }
+            }
+            "Slice" => {
+                let x = self.value(input(0))?;
+                let starts = self.ints(input(1))?;
+                let ends = self.ints(input(2))?;
+                let axes = if input(3).is_empty() {
+                    vec![x.dims.len() as i64]
+                } else {
+                    self.ints(input(3))?
+                };
+                let steps = if input(4).is_empty() {
+                    vec![1]
+                } else {
+                    self.ints(input(4))?
+                };
+                ensure!(
+                    starts.len() == 1 && ends.len() == 1 && axes.len() == 1 && steps == [1],
+                    "only a slice of one axis with step 1"
+                );
+                let rank = x.dims.len() as i64 + 1;
+                let axis = if axes[0] < 0 { axes[0] + rank } else { axes[0] };
+                ensure!(
+                    axis == rank - 1,
+                    "only a slice of the last axis (got axis {axis})"
+                );
+                let len_in = *x.dims.last().context("a slice of a scalar")? as i64;
+                let clamp = |v: i64| (if v < 0 { v + len_in } else { v }).clamp(0, len_in) as usize;
+                let (start, end) = (clamp(starts[0]), clamp(ends[0]));
+                ensure!(end > start, "an empty slice");
+                let mut dims = x.dims.clone();
+                *dims.last_mut().expect("rank >= 1") = end - start;
+                let out = self.new_value(dims);
+                self.steps.push(Step::SliceLast {
+                    src: x.buf,
+                    dst: out.buf,
+                    outer: x.len() / len_in as usize,
+                    len_in: len_in as usize,
+                    start,
+                    len_out: end - start,
+                });
+                out
+            }
+            "MaxPool" => {
+                let x = self.value(input(0))?;
+                ensure!(x.dims.len() == 2, "a 1-D MaxPool over [N, C, L]");
+                let kernel = ints_attr(n, "kernel_shape").unwrap_or_default();
+                let strides = ints_attr(n, "strides").unwrap_or_else(|| kernel.clone());
+                let pads = ints_attr(n, "pads").unwrap_or_else(|| vec![0, 0]);
+                let dil = ints_attr(n, "dilations").unwrap_or_else(|| vec![1]);
+                let ceil = attr(n, "ceil_mode").map_or(0, |a| a.i);
+                ensure!(
+                    kernel.len() == 1
+                        && strides.len() == 1
+                        && pads.iter().all(|&p| p == 0)
+                        && dil == [1]
+                        && ceil == 0,
+                    "only an unpadded, undilated 1-D MaxPool"
+                );
+                let (k, s) = (kernel[0] as usize, strides[0] as usize);
+                let (c, l) = (x.dims[0], x.dims[1]);
+                ensure!(k >= 1 && s >= 1 && l >= k, "kernel {k} over length {l}");
+                let len_out = (l - k) / s + 1;
+                let out = self.new_value(vec![c, len_out]);
+                self.steps.push(Step::MaxPool {
+                    src: x.buf,
+                    dst: out.buf,
+                    channels: c,
+                    len_in: l,
+                    kernel: k,
+                    stride: s,
+                    len_out,
+                });
+                out
+            }
+            "Conv" => {
+                let x = self.value(input(0))?;
+                ensure!(x.dims.len() == 2, "a 1-D Conv over [N, C, L]");
+                let (wd, w) = self.floats(input(1))?;
+                let (wd, w) = (wd.to_vec(), w.to_vec());
+                ensure!(wd.len() == 3, "a weight [Cout, Cin, K]");
+                let (cout, cin, k) = (wd[0], wd[1], wd[2]);
+                let b = if input(2).is_empty() {
+                    vec![0.0; cout]
+                } else {
+                    self.floats(input(2))?.1.to_vec()
+                };
+                ensure!(b.len() == cout, "a bias of {cout}");
+                let group = attr(n, "group").map_or(1, |a| a.i);
+                let ok1 = |name: &str| ints_attr(n, name).is_none_or(|v| v.iter().all(|&x| x == 1));
+                let pads = ints_attr(n, "pads").unwrap_or_default();
+                ensure!(
+                    group == 1
+                        && ok1("strides")
+                        && ok1("dilations")
+                        && pads.iter().all(|&p| p == 0),
+                    "only group 1, stride 1, dilation 1, no padding"
+                );
+                ensure!(
+                    x.dims[0] == cin,
+                    "{cin} input channels expected, {} given",
+                    x.dims[0]
+                );
+                let len_in = x.dims[1];
+                ensure!(len_in >= k, "kernel {k} over length {len_in}");
+                let out = self.new_value(vec![cout, len_in - k + 1]);
+                self.steps.push(Step::Conv {
+                    src: x.buf,
+                    dst: out.buf,
+                    cin,
+                    len_in,
+                    cout,
+                    k,
+                    w,
+                    b,
+                });
+                out
+            }
+            "Relu" => {
+                let x = self.value(input(0))?;
+                self.unary(&x, Unary::Relu)
+            }
+            "Exp" => {
+                let x = self.value(input(0))?;
+                self.unary(&x, Unary::Exp)
+            }
+            "Sigmoid" => {
+                let x = self.value(input(0))?;
+                self.unary(&x, Unary::Sigmoid)
+            }
+            "Tanh" => {
+                let x = self.value(input(0))?;
+                self.unary(&x, Unary::Tanh)
+            }
+            "Clip" => {
+                let x = self.value(input(0))?;
+                let bound = |i: usize, default: f32| -> anyhow::Result<f32> {
+                    let name = input(i);
+                    if name.is_empty() {
+                        Ok(default)
+                    } else {
+                        self.scalar(name)
+                            .with_context(|| format!("Clip bound `{name}` is not a scalar"))
+                    }
+                };
+                let (lo, hi) = (bound(1, f32::NEG_INFINITY)?, bound(2, f32::INFINITY)?);
+                self.unary(&x, Unary::Clip(lo, hi))
+            }
+            op @ ("Add" | "Sub") => {
+                let (a, b) = (input(0), input(1));
+                match (self.scalar(a), self.scalar(b)) {
+                    (None, Some(c)) => {
+                        let x = self.value(a)?;
+                        self.unary(&x, Unary::AddScalar(if op == "Add" { c } else { -c }))
+                    }
+                    (Some(c), None) => {
+                        let x = self.value(b)?;
+                        let u = if op == "Add" {
+                            Unary::AddScalar(c)
+                        } else {
+                            Unary::ScalarMinus(c)
+                        };
+                        self.unary(&x, u)
+                    }
+                    _ => {
+                        let (a, b) = (self.value(a)?, self.value(b)?);
+                        ensure!(a.dims == b.dims, "shapes {:?} and {:?}", a.dims, b.dims);
+                        let out = self.new_value(a.dims.clone());
+                        let (a, b, dst) = (a.buf, b.buf, out.buf);
+                        self.steps.push(if op == "Add" {
+                            Step::Add { a, b, dst }
+                        } else {
+                            Step::Sub { a, b, dst }
+                        });
+                        out
+                    }
+                }
+            }
+            "ReduceMax" => {
+                let x = self.value(input(0))?;
+                let axes = ints_attr(n, "axes").unwrap_or_default();
+                let keep = attr(n, "keepdims").map_or(1, |a| a.i);
+                ensure!(
+                    x.dims.len() == 2 && axes == [2] && keep == 0,
+                    "only a max over the last axis of [N, C, L] without keepdims"
+                );
+                let out = self.new_value(vec![x.dims[0]]);
+                self.steps.push(Step::ReduceMaxLast {
+                    src: x.buf,
+                    dst: out.buf,
+                    channels: x.dims[0],
+                    len: x.dims[1],
+                });
+                out
+            }
+            "Gemm" => {
+                let x = self.value(input(0))?;
+                ensure!(x.dims.len() == 1, "a Gemm over [N, K]");
+                let f = |name: &str| attr(n, name).map(|a| (a.f, a.i));
+                let alpha = f("alpha").map_or(1.0, |v| v.0);
+                let beta = f("beta").map_or(1.0, |v| v.0);
+                let trans_a = f("transA").map_or(0, |v| v.1);
+                let trans_b = f("transB").map_or(0, |v| v.1);
+                ensure!(trans_a == 0, "transA");
+                let (wd, w) = self.floats(input(1))?;
+                ensure!(wd.len() == 2, "a 2-D weight");
+                let inputs = x.dims[0];
+                // Stored as [out][in] for the dot products.
+                let (outputs, w): (usize, Vec<f32>) = if trans_b == 1 {
+                    ensure!(wd[1] == inputs, "weight {wd:?} for {inputs} inputs");
+                    (wd[0], w.iter().map(|v| v * alpha).collect())
+                } else {
+                    ensure!(wd[0] == inputs, "weight {wd:?} for {inputs} inputs");
+                    let (k, o) = (wd[0], wd[1]);
+                    (
+                        o,
+                        (0..o * k).map(|i| w[(i % k) * o + i / k] * alpha).collect(),
+                    )
+                };
+                let b = if input(2).is_empty() {
+                    vec![0.0; outputs]
+                } else {
+                    let (bd, b) = self.floats(input(2))?;
+                    ensure!(
+                        b.len() == outputs || b.len() == 1,
+                        "a bias {bd:?} for {outputs} outputs"
+                    );
+                    (0..outputs).map(|o| beta * b[o % b.len()]).collect()
+                };
+                let out = self.new_value(vec![outputs]);
+                self.steps.push(Step::Dense {
+                    src: x.buf,
+                    dst: out.buf,
+                    inputs,
+                    outputs,
+                    w,
+                    b,
+                });
+                out
+            }
+            other => bail!("op {other} is not one this runner knows"),
+        };
+        Ok(Some(out))
+    }
+}
+
+impl DirectModel {
+    /// Reads `path` (an ONNX whistle model: input `[N, input_len]`, output `[N, 1]`) and
+    /// builds its steps; an error names the node it cannot run.
+    pub fn load(path: &Path, input_len: usize) -> anyhow::Result<DirectModel> {
+        let proto = tract_onnx::onnx()
+            .proto_model_for_path(path)
+            .with_context(|| format!("{}: reading the ONNX graph", path.display()))?;
+        let graph = proto.graph.as_ref().context("no graph")?;
+        ensure!(
+            graph.input.len() == 1 || !graph.initializer.is_empty(),
+            "no input"
+        );
+        let mut b = Builder {
+            consts: HashMap::new(),
+            values: HashMap::new(),
+            buf_lens: Vec::new(),
+            steps: Vec::new(),
+        };
+        for t in &graph.initializer {
+            let c = load_const(t).with_context(|| format!("initializer `{}`", t.name))?;
+            b.consts.insert(t.name.clone(), c);
+        }
+        let input_name = graph
+            .input
+            .iter()
+            .map(|i| i.name.as_str())
+            .find(|n| !b.consts.contains_key(*n))
+            .context("no graph input")?
+            .to_string();
+        let input = b.new_value(vec![input_len]);
+        b.values.insert(input_name, input.clone());
+        for n in &graph.node {
+            let out = b
+                .node(n)
+                .with_context(|| format!("node `{}` ({})", n.name, n.op_type))?;
+            if let Some(v) = out {
+                b.values.insert(n.output[0].clone(), v);
+            }
+        }
+        let output_name = &graph.output.first().context("no graph output")?.name;
+        let output = b.value(output_name)?;
+        ensure!(
+            output.len() == 1,
+            "output {:?}, expected one value per frame",
+            output.dims
+        );
+        Ok(DirectModel {
+            steps: b.steps,
+            bufs: b.buf_lens.iter().map(|&n| vec![[0.0; LANES]; n]).collect(),
+            input_buf: input.buf,
+            input_len,
+            output_buf: output.buf,
+        })
+    }
+
+    /// The probability of every frame, `LANES` frames per pass.
+    pub fn infer<F: AsRef<[f32]>>(&mut self, frames: &[F], out: &mut Vec<f32>) {
+        out.clear();
+        for group in frames.chunks(LANES) {
+            let input = &mut self.bufs[self.input_buf];
+            for (t, v) in input.iter_mut().enumerate() {
+                for (lane, f) in v.iter_mut().enumerate() {
+                    *f = group.get(lane).map_or(0.0, |frame| frame.as_ref()[t]);
+                }
+            }
+            for i in 0..self.steps.len() {
+                run_step(&self.steps[i], &mut self.bufs);
+            }
+            let y = self.bufs[self.output_buf][0];
+            out.extend_from_slice(&y[..group.len()]);
+        }
+    }
+
+    pub fn input_len(&self) -> usize {
+        self.input_len
+    }
+}
+
+/// The source buffer (read) and the destination buffer (written) of one step.
+fn pair(bufs: &mut [Vec<V>], src: usize, dst: usize) -> (&[V], &mut [V]) {
+    assert_ne!(src, dst, "a step writes a buffer of its own");
+    if src < dst {
+        let (a, b) = bufs.split_at_mut(dst);
+        (&a[src], &mut b[0])
+    } else {
+        let (a, b) = bufs.split_at_mut(src);
+        (&b[0], &mut a[dst])
+    }
+}
+
+fn run_step(step: &Step, bufs: &mut [Vec<V>]) {
+    match *step {
+        Step::SliceLast {
+            src,
+            dst,
+            outer,
+            len_in,
+            start,
+            len_out,
+        } => {
+            let (x, y) = pair(bufs, src, dst);
+            for o in 0..outer {
+                y[o * len_out..(o + 1) * len_out]
+                    .copy_from_slice(&x[o * len_in + start..o * len_in + start + len_out]);
+            }
+        }
+        Step::MaxPool {
+            src,
+            dst,
+            channels,
+            len_in,
+            kernel,
+            stride,
+            len_out,
+        } => {
+            let (x, y) = pair(bufs, src, dst);
+            for c in 0..channels {
+                for t in 0..len_out {
+                    let window = &x[c * len_in + t * stride..c * len_in + t * stride + kernel];
+                    let mut m = window[0];
+                    for v in &window[1..] {
+                        for l in 0..LANES {
+                            m[l] = m[l].max(v[l]);
+                        }
+                    }
+                    y[c * len_out + t] = m;
+                }
+            }
+        }
+        Step::Conv {
+            src,
+            dst,
+            cin,
+            len_in,
+            cout,
+            k,
+            ref w,
+            ref b,
+        } => {
+            let (x, y) = pair(bufs, src, dst);
+            conv1d(x, cin, len_in, w, b, cout, k, y);
+        }
+        Step::Unary { src, dst, op } => {
+            let (x, y) = pair(bufs, src, dst);
+            unary(op, x, y);
+        }
+        Step::Add { a, b, dst } => binary(bufs, a, b, dst, |p, q| p + q),
+        Step::Sub { a, b, dst } => binary(bufs, a, b, dst, |p, q| p - q),
+        Step::ReduceMaxLast {
+            src,
+            dst,
+            channels,
+            len,
+        } => {
+            let (x, y) = pair(bufs, src, dst);
+            for c in 0..channels {
+                let mut m = x[c * len];
+                for v in &x[c * len + 1..(c + 1) * len] {
+                    for l in 0..LANES {
+                        m[l] = m[l].max(v[l]);
+                    }
+                }
+                y[c] = m;
+            }
+        }
+        Step::Dense {
+            src,
+            dst,
+            inputs,
+            outputs,
+            ref w,
+            ref b,
+        } => {
+            let (x, y) = pair(bufs, src, dst);
+            for o in 0..outputs {
+                let mut acc = [b[o]; LANES];
+                for (i, xv) in x[..inputs].iter().enumerate() {
+                    let wv = w[o * inputs + i];
+                    for l in 0..LANES {
+                        acc[l] += wv * xv[l];
+                    }
+                }
+                y[o] = acc;
+            }
+        }
+    }
+}
+
+fn binary(bufs: &mut [Vec<V>], a: usize, b: usize, dst: usize, f: impl Fn(f32, f32) -> f32) {
+    let mut out = std::mem::take(&mut bufs[dst]);
+    for ((o, p), q) in out.iter_mut().zip(&bufs[a]).zip(&bufs[b]) {
+        for l in 0..LANES {
+            o[l] = f(p[l], q[l]);
+        }
+    }
+    bufs[dst] = out;
+}
+
+fn unary(op: Unary, x: &[V], y: &mut [V]) {
+    macro_rules! each {
+        (|$v:ident| $e:expr) => {
+            for (o, i) in y.iter_mut().zip(x) {
+                for l in 0..LANES {
+                    let $v = i[l];
+                    o[l] = $e;
+                }
+            }
+        };
+    }
+    match op {
+        Unary::Relu => each!(|v| v.max(0.0)),
+        Unary::Exp => each!(|v| exp(v)),
+        Unary::Sigmoid => each!(|v| 1.0 / (1.0 + exp(-v))),
+        Unary::Tanh => each!(|v| v.tanh()),
+        Unary::Clip(lo, hi) => each!(|v| v.max(lo).min(hi)),
+        Unary::AddScalar(c) => each!(|v| v + c),
+        Unary::ScalarMinus(c) => each!(|v| c - v),
+    }
+}
+
+/// Output positions kept in registers at once by [`conv1d`].
+const BLOCK: usize = 8;
+
+/// `y[co][t] = b[co] + sum_ci sum_j w[co][ci][j] * x[ci][t + j]`, every lane at once. Blocks of
+/// [`BLOCK`] outputs stay in registers over the whole `ci`, `j` sum.
+#[allow(clippy::too_many_arguments)]
+fn conv1d(
+    x: &[V],
+    cin: usize,
+    len_in: usize,
+    w: &[f32],
+    b: &[f32],
+    cout: usize,
+    k: usize,
+    y: &mut [V],
+) {
+    let len_out = len_in - k + 1;
+    for co in 0..cout {
+        let wc = &w[co * cin * k..(co + 1) * cin * k];
+        let yc = &mut y[co * len_out..(co + 1) * len_out];
+        let mut t0 = 0;
+        while t0 + BLOCK <= len_out {
+            let mut acc = [[b[co]; LANES]; BLOCK];
+            for ci in 0..cin {
+                let xs = &x[ci * len_in + t0..ci * len_in + t0 + BLOCK + k - 1];
+                for (j, &wv) in wc[ci * k..(ci + 1) * k].iter().enumerate() {
+                    for q in 0..BLOCK {
+                        for l in 0..LANES {
+                            acc[q][l] += wv * xs[q + j][l];
+                        }
+                    }
+                }
+            }
+            yc[t0..t0 + BLOCK].copy_from_slice(&acc);
+            t0 += BLOCK;
+        }
+        for t in t0..len_out {
+            let mut acc = [b[co]; LANES];
+            for ci in 0..cin {
+                let xs = &x[ci * len_in + t..ci * len_in + t + k];
+                for (wv, xv) in wc[ci * k..(ci + 1) * k].iter().zip(xs) {
+                    for l in 0..LANES {
+                        acc[l] += wv * xv[l];
+                    }
+                }
+            }
+            yc[t] = acc;
+        }
+    }
+}
+
+/// `e^x` in single precision without a branch or a libm call, so loops over it vectorise
+/// (Cephes' `expf`: `x = n ln 2 + r`, a degree-6 polynomial for `e^r`, `2^n` built in the
+/// exponent bits). Relative error below 2e-7 over [-87, 88]; below -87 it returns ~1e-38
+/// (the true value underflows), above 88 a large finite value; NaN stays NaN.
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // Adding and subtracting 1.5 * 2^23 rounds to the nearest integer (round-to-even).
+    const ROUND: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * LOG2E + ROUND) - ROUND;
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
+        + 1.666_666_5e-1)
+        * r
+        + 0.5;
+    let er = p * r * r + r + 1.0;
+    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    er * scale
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exp_is_within_2e_7_relative_over_its_range() {
+        let mut worst = 0.0f64;
+        let mut x = -87.0f32;
+        while x <= 88.0 {
+            let want = f64::from(x).exp();
+            let got = f64::from(exp(x));
+            worst = worst.max(((got - want) / want).abs());
+            x += 0.0137;
+        }
+        assert!(worst < 2e-7, "worst relative error {worst:e}");
+        assert_eq!(exp(0.0), 1.0);
+        assert!(exp(-200.0) < 1e-37 && exp(-200.0) >= 0.0);
+        assert!(exp(f32::NAN).is_nan());
+    }
+
+    #[test]
+    fn conv_blocks_and_tail_agree_with_the_plain_sum() {
+        let (cin, cout, k, len_in) = (3, 2, 5, 23);
+        let x: Vec<V> = (0..cin * len_in)
+            .map(|i| core::array::from_fn(|l| ((i * 7 + l * 3) % 11) as f32 - 5.0))
+            .collect();
+        let w: Vec<f32> = (0..cout * cin * k)
+            .map(|i| ((i * 5) % 7) as f32 * 0.25 - 0.5)
+            .collect();
+        let b = [0.5, -1.0];
+        let len_out = len_in - k + 1;
+        let mut y = vec![[0.0; LANES]; cout * len_out];
+        conv1d(&x, cin, len_in, &w, &b, cout, k, &mut y);
+        for co in 0..cout {
+            for t in 0..len_out {
+                for l in 0..LANES {
+                    let mut want = b[co];
+                    for ci in 0..cin {
+                        for j in 0..k {
+                            want += w[(co * cin + ci) * k + j] * x[ci * len_in + t + j][l];
+                        }
+                    }
+                    assert!((y[co * len_out + t][l] - want).abs() < 1e-4, "{co} {t} {l}");
+                }
+            }
+        }
+    }
+}
