@@ -26,7 +26,30 @@ use tract_onnx::prelude::Framework as _;
 
 /// Frames per vector: the batch dimension is the SIMD lane.
 pub const LANES: usize = 4;
-type V = [f32; LANES];
+/// One value of every frame in the batch. 16-byte aligned: SSE takes an aligned vector
+/// straight from memory as a multiply's operand (an unaligned one needs a load first).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[repr(C, align(16))]
+struct V([f32; LANES]);
+
+impl V {
+    const fn splat(v: f32) -> V {
+        V([v; LANES])
+    }
+}
+
+impl core::ops::Deref for V {
+    type Target = [f32; LANES];
+    fn deref(&self) -> &[f32; LANES] {
+        &self.0
+    }
+}
+
+impl core::ops::DerefMut for V {
+    fn deref_mut(&mut self) -> &mut [f32; LANES] {
+        &mut self.0
+    }
+}
 
 /// ONNX `TensorProto` data types used here.
 const FLOAT: i32 = 1;
@@ -64,6 +87,9 @@ enum Unary {
     AddScalar(f32),
     /// `c - x`.
     ScalarMinus(f32),
+    /// `x` for `x > 0`, else `e^x - 1`: what the exporter writes as
+    /// `Relu(x) + (Exp(Clip(x, max = 0)) - 1)`, fused by [`fuse_elu`].
+    Elu,
 }
 
 #[derive(Debug)]
@@ -86,7 +112,7 @@ enum Step {
         stride: usize,
         len_out: usize,
     },
-    /// 1-D convolution, no padding, stride and dilation 1; `w` is `[cout][cin][k]`.
+    /// 1-D convolution, no padding, stride and dilation 1; `w` and `b` from [`pack_conv`].
     Conv {
         src: usize,
         dst: usize,
@@ -94,7 +120,7 @@ enum Step {
         len_in: usize,
         cout: usize,
         k: usize,
-        w: Vec<f32>,
+        w: Vec<V>,
         b: Vec<f32>,
     },
     Unary {
@@ -384,6 +410,7 @@ impl Builder {
                 let len_in = x.dims[1];
                 ensure!(len_in >= k, "kernel {k} over length {len_in}");
                 let out = self.new_value(vec![cout, len_in - k + 1]);
+                let (w, b) = pack_conv(&w, &b, cout, cin, k);
                 self.steps.push(Step::Conv {
                     src: x.buf,
                     dst: out.buf,
@@ -570,9 +597,10 @@ impl DirectModel {
             "output {:?}, expected one value per frame",
             output.dims
         );
+        let steps = drop_dead(fuse_elu(b.steps), output.buf);
         Ok(DirectModel {
-            steps: b.steps,
-            bufs: b.buf_lens.iter().map(|&n| vec![[0.0; LANES]; n]).collect(),
+            steps,
+            bufs: b.buf_lens.iter().map(|&n| vec![V::default(); n]).collect(),
             input_buf: input.buf,
             input_len,
             output_buf: output.buf,
@@ -600,6 +628,90 @@ impl DirectModel {
     pub fn input_len(&self) -> usize {
         self.input_len
     }
+}
+
+impl Step {
+    fn dst(&self) -> usize {
+        match *self {
+            Step::SliceLast { dst, .. }
+            | Step::MaxPool { dst, .. }
+            | Step::Conv { dst, .. }
+            | Step::Unary { dst, .. }
+            | Step::Add { dst, .. }
+            | Step::Sub { dst, .. }
+            | Step::ReduceMaxLast { dst, .. }
+            | Step::Dense { dst, .. } => dst,
+        }
+    }
+
+    fn sources(&self) -> [Option<usize>; 2] {
+        match *self {
+            Step::SliceLast { src, .. }
+            | Step::MaxPool { src, .. }
+            | Step::Conv { src, .. }
+            | Step::Unary { src, .. }
+            | Step::ReduceMaxLast { src, .. }
+            | Step::Dense { src, .. } => [Some(src), None],
+            Step::Add { a, b, .. } | Step::Sub { a, b, .. } => [Some(a), Some(b)],
+        }
+    }
+}
+
+/// Replaces every `Relu(x) + (Exp(Clip(x, max = 0)) - 1)` (either order of the sum) by one
+/// `Elu` step on `x`: one pass instead of five, and `exp` only where it matters. The steps
+/// that made the parts stay until [`drop_dead`].
+fn fuse_elu(mut steps: Vec<Step>) -> Vec<Step> {
+    let unary_of = |steps: &[Step], buf: usize| {
+        steps.iter().find_map(|s| match *s {
+            Step::Unary { src, dst, op } if dst == buf => Some((src, op)),
+            _ => None,
+        })
+    };
+    for i in 0..steps.len() {
+        let Step::Add { a, b, dst } = steps[i] else {
+            continue;
+        };
+        let elu_input = |relu: usize, minus_one: usize| {
+            let (x, Unary::Relu) = unary_of(&steps, relu)? else {
+                return None;
+            };
+            let (e, Unary::AddScalar(c)) = unary_of(&steps, minus_one)? else {
+                return None;
+            };
+            let (clipped, Unary::Exp) = unary_of(&steps, e)? else {
+                return None;
+            };
+            let (x2, Unary::Clip(lo, hi)) = unary_of(&steps, clipped)? else {
+                return None;
+            };
+            (c == -1.0 && x2 == x && lo == f32::NEG_INFINITY && hi == 0.0).then_some(x)
+        };
+        if let Some(x) = elu_input(a, b).or_else(|| elu_input(b, a)) {
+            steps[i] = Step::Unary {
+                src: x,
+                dst,
+                op: Unary::Elu,
+            };
+        }
+    }
+    steps
+}
+
+/// Keeps only the steps the output depends on.
+fn drop_dead(steps: Vec<Step>, output: usize) -> Vec<Step> {
+    let mut live = std::collections::HashSet::from([output]);
+    let mut keep = vec![false; steps.len()];
+    for (i, s) in steps.iter().enumerate().rev() {
+        if live.contains(&s.dst()) {
+            keep[i] = true;
+            live.extend(s.sources().into_iter().flatten());
+        }
+    }
+    steps
+        .into_iter()
+        .zip(keep)
+        .filter_map(|(s, k)| k.then_some(s))
+        .collect()
 }
 
 /// The source buffer (read) and the destination buffer (written) of one step.
@@ -699,7 +811,7 @@ fn run_step(step: &Step, bufs: &mut [Vec<V>]) {
         } => {
             let (x, y) = pair(bufs, src, dst);
             for o in 0..outputs {
-                let mut acc = [b[o]; LANES];
+                let mut acc = V::splat(b[o]);
                 for (i, xv) in x[..inputs].iter().enumerate() {
                     let wv = w[o * inputs + i];
                     for l in 0..LANES {
@@ -741,56 +853,71 @@ fn unary(op: Unary, x: &[V], y: &mut [V]) {
         Unary::Clip(lo, hi) => each!(|v| v.max(lo).min(hi)),
         Unary::AddScalar(c) => each!(|v| v + c),
         Unary::ScalarMinus(c) => each!(|v| c - v),
+        Unary::Elu => each!(|v| if v > 0.0 { v } else { exp(v) - 1.0 }),
     }
 }
 
-/// Output positions kept in registers at once by [`conv1d`].
-const BLOCK: usize = 8;
+/// Output channels kept in registers at once by [`conv1d`] (8 accumulators of 4 lanes: half of
+/// SSE's 16 registers).
+const CO_BLOCK: usize = 8;
 
-/// `y[co][t] = b[co] + sum_ci sum_j w[co][ci][j] * x[ci][t + j]`, every lane at once. Blocks of
-/// [`BLOCK`] outputs stay in registers over the whole `ci`, `j` sum.
+/// A conv's weights as [`conv1d`] reads them: blocks of [`CO_BLOCK`] output channels (the
+/// last one padded with zeros), inside a block `[ci][j][c]`, each weight broadcast to all lanes
+/// so that a multiply takes it straight from memory; the bias padded the same way.
+fn pack_conv(w: &[f32], b: &[f32], cout: usize, cin: usize, k: usize) -> (Vec<V>, Vec<f32>) {
+    let blocks = cout.div_ceil(CO_BLOCK);
+    let mut packed = vec![V::default(); blocks * cin * k * CO_BLOCK];
+    for co in 0..cout {
+        let (cb, c) = (co / CO_BLOCK, co % CO_BLOCK);
+        for ci in 0..cin {
+            for j in 0..k {
+                packed[((cb * cin + ci) * k + j) * CO_BLOCK + c] =
+                    V::splat(w[(co * cin + ci) * k + j]);
+            }
+        }
+    }
+    let mut bias = b.to_vec();
+    bias.resize(blocks * CO_BLOCK, 0.0);
+    (packed, bias)
+}
+
+/// `y[co][t] = b[co] + sum_ci sum_j w[co][ci][j] * x[ci][t + j]`, every lane at once, with
+/// `w` and `b` from [`pack_conv`]. For each output position, [`CO_BLOCK`] output channels stay
+/// in registers over the whole `ci`, `j` sum: each input value is loaded once per block and
+/// each multiply-add is one vector multiply (weight from memory) and one add.
 #[allow(clippy::too_many_arguments)]
 fn conv1d(
     x: &[V],
     cin: usize,
     len_in: usize,
-    w: &[f32],
+    w: &[V],
     b: &[f32],
     cout: usize,
     k: usize,
     y: &mut [V],
 ) {
     let len_out = len_in - k + 1;
-    for co in 0..cout {
-        let wc = &w[co * cin * k..(co + 1) * cin * k];
-        let yc = &mut y[co * len_out..(co + 1) * len_out];
-        let mut t0 = 0;
-        while t0 + BLOCK <= len_out {
-            let mut acc = [[b[co]; LANES]; BLOCK];
+    for cb in 0..cout.div_ceil(CO_BLOCK) {
+        let wb = &w[cb * cin * k * CO_BLOCK..(cb + 1) * cin * k * CO_BLOCK];
+        let bias = &b[cb * CO_BLOCK..(cb + 1) * CO_BLOCK];
+        let channels = CO_BLOCK.min(cout - cb * CO_BLOCK);
+        for t in 0..len_out {
+            let mut acc: [V; CO_BLOCK] = core::array::from_fn(|c| V::splat(bias[c]));
             for ci in 0..cin {
-                let xs = &x[ci * len_in + t0..ci * len_in + t0 + BLOCK + k - 1];
-                for (j, &wv) in wc[ci * k..(ci + 1) * k].iter().enumerate() {
-                    for q in 0..BLOCK {
+                let xs = &x[ci * len_in + t..ci * len_in + t + k];
+                let wc = &wb[ci * k * CO_BLOCK..(ci + 1) * k * CO_BLOCK];
+                for (v, wj) in xs.iter().zip(wc.chunks_exact(CO_BLOCK)) {
+                    let wj: &[V; CO_BLOCK] = wj.try_into().expect("CO_BLOCK weights");
+                    for c in 0..CO_BLOCK {
                         for l in 0..LANES {
-                            acc[q][l] += wv * xs[q + j][l];
+                            acc[c][l] += wj[c][l] * v[l];
                         }
                     }
                 }
             }
-            yc[t0..t0 + BLOCK].copy_from_slice(&acc);
-            t0 += BLOCK;
-        }
-        for t in t0..len_out {
-            let mut acc = [b[co]; LANES];
-            for ci in 0..cin {
-                let xs = &x[ci * len_in + t..ci * len_in + t + k];
-                for (wv, xv) in wc[ci * k..(ci + 1) * k].iter().zip(xs) {
-                    for l in 0..LANES {
-                        acc[l] += wv * xv[l];
-                    }
-                }
+            for (c, a) in acc.iter().enumerate().take(channels) {
+                y[(cb * CO_BLOCK + c) * len_out + t] = *a;
             }
-            yc[t] = acc;
         }
     }
 }
@@ -806,15 +933,19 @@ pub fn exp(x: f32) -> f32 {
     const LN2_LO: f32 = -2.121_944_4e-4;
     // Adding and subtracting 1.5 * 2^23 rounds to the nearest integer (round-to-even).
     const ROUND: f32 = 12_582_912.0;
+    // The bits of ROUND: `bits(t) - ROUND_BITS` is `n` as an integer.
+    const ROUND_BITS: u32 = 0x4B40_0000;
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * LOG2E + ROUND) - ROUND;
+    let t = x * LOG2E + ROUND;
+    let n = t - ROUND;
     let r = x - n * LN2_HI - n * LN2_LO;
     let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
         + 1.666_666_5e-1)
         * r
         + 0.5;
     let er = p * r * r + r + 1.0;
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    // 2^n from n's integer bits (|n| <= 127), in integer lanes: no float-to-int conversion.
+    let scale = f32::from_bits(t.to_bits().wrapping_sub(ROUND_BITS).wrapping_add(127) << 23);
     er * scale
 }
 
@@ -839,18 +970,29 @@ mod tests {
     }
 
     #[test]
-    fn conv_blocks_and_tail_agree_with_the_plain_sum() {
-        let (cin, cout, k, len_in) = (3, 2, 5, 23);
+    fn packed_conv_agrees_with_the_plain_sum_for_whole_and_partial_channel_blocks() {
+        for cout in [2, 8, 11] {
+            check_conv(3, cout, 5, 23);
+        }
+        check_conv(16, 16, 1, 9);
+    }
+
+    fn check_conv(cin: usize, cout: usize, k: usize, len_in: usize) {
         let x: Vec<V> = (0..cin * len_in)
-            .map(|i| core::array::from_fn(|l| ((i * 7 + l * 3) % 11) as f32 - 5.0))
+            .map(|i| {
+                V(core::array::from_fn(|l| {
+                    ((i * 7 + l * 3) % 11) as f32 - 5.0
+                }))
+            })
             .collect();
         let w: Vec<f32> = (0..cout * cin * k)
             .map(|i| ((i * 5) % 7) as f32 * 0.25 - 0.5)
             .collect();
-        let b = [0.5, -1.0];
+        let b: Vec<f32> = (0..cout).map(|c| c as f32 * 0.5 - 1.0).collect();
         let len_out = len_in - k + 1;
-        let mut y = vec![[0.0; LANES]; cout * len_out];
-        conv1d(&x, cin, len_in, &w, &b, cout, k, &mut y);
+        let mut y = vec![V::default(); cout * len_out];
+        let (wp, bp) = pack_conv(&w, &b, cout, cin, k);
+        conv1d(&x, cin, len_in, &wp, &bp, cout, k, &mut y);
         for co in 0..cout {
             for t in 0..len_out {
                 for l in 0..LANES {
