@@ -78,7 +78,7 @@ fn summary(frames: &[[f32; BINS]]) {
         let mut rows = Vec::new();
         for engine in [Engine::Direct, Engine::Tract] {
             let mut run = |batch: &[[f32; BINS]], out: &mut Vec<f32>| match engine {
-                Engine::Direct => m.infer(batch, out).unwrap(),
+                Engine::Direct => m.infer_direct(batch, out).unwrap(),
                 Engine::Tract => m.infer_tract(batch, out).unwrap(),
             };
             let one = median_us(

@@ -159,6 +159,7 @@ enum Step {
 /// A loaded graph, ready to run four frames at a time.
 #[derive(Debug)]
 pub struct DirectModel {
+    macs_per_frame: usize,
     steps: Vec<Step>,
     bufs: Vec<Vec<V>>,
     input_buf: usize,
@@ -598,7 +599,24 @@ impl DirectModel {
             output.dims
         );
         let steps = drop_dead(fuse_elu(b.steps), output.buf);
+        let macs_per_frame = steps
+            .iter()
+            .map(|s| match *s {
+                Step::Conv {
+                    cin,
+                    len_in,
+                    cout,
+                    k,
+                    ..
+                } => cin * cout * k * (len_in - k + 1),
+                Step::Dense {
+                    inputs, outputs, ..
+                } => inputs * outputs,
+                _ => 0,
+            })
+            .sum();
         Ok(DirectModel {
+            macs_per_frame,
             steps,
             bufs: b.buf_lens.iter().map(|&n| vec![V::default(); n]).collect(),
             input_buf: input.buf,
@@ -627,6 +645,11 @@ impl DirectModel {
 
     pub fn input_len(&self) -> usize {
         self.input_len
+    }
+
+    /// Multiply-adds of one frame (convs and dense layers).
+    pub fn macs_per_frame(&self) -> usize {
+        self.macs_per_frame
     }
 }
 

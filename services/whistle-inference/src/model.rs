@@ -1,12 +1,18 @@
 //! The whistle CKCNN, run with tract. Contract (`models/whistle/README.md`): input `spectrum`
 //! f32 `[N, 513]` (N dynamic), output `probability` f32 `[N, 1]`, sigmoid applied.
 //!
-//! Two engines run it, chosen at load:
+//! Two engines run it:
 //! - [`crate::direct::DirectModel`], refsense's own runner of the graph (the channels of a frame
-//!   as SIMD lanes): used when it can run the graph and agrees with tract to 1e-5 on a fixed
-//!   set of frames at load;
+//!   as SIMD lanes), available when it can run the graph and agrees with tract to 1e-5 on a
+//!   fixed set of frames at load;
 //! - tract, one optimised plan per batch size built on first use (tract runs fixed shapes
-//!   fastest), otherwise, or when `REFSENSE_WHISTLE_ENGINE=tract`.
+//!   fastest).
+//!
+//! Which one runs a batch is [`WhistleModel::engine_for`]: the direct runner wherever it is
+//! the faster, as measured (`benches/inference.rs`, `scripts/nao-check.sh --cost`): on CPUs
+//! without FMA (the NAO's Atom) always; with FMA (tract's AVX2/FMA kernels) for batches of 3+
+//! frames of a small model (the shipped one), tract for single frames and big models.
+//! `REFSENSE_WHISTLE_ENGINE=tract|direct` forces one.
 //!
 //! The live path batches all channels of a frame in one call (N = channels).
 
@@ -49,9 +55,33 @@ pub const ENGINE_ENV: &str = "REFSENSE_WHISTLE_ENGINE";
 /// Largest difference to tract the direct engine may show on the check frames.
 pub const DIRECT_TOLERANCE: f32 = 1e-5;
 
+/// With FMA, the direct engine runs models up to this size (multiply-adds per frame); tract's
+/// FMA matrix kernels win above it (measured: the shipped 167 k model 1.37x faster direct, the
+/// previous 588 k model 0.93x, on an AVX2/FMA machine, 4-channel batches).
+pub const DIRECT_MAX_MACS_WITH_FMA: usize = 300_000;
+
+/// With FMA, the smallest batch the direct engine runs (its four lanes are one frame's worth
+/// of work each: a single frame wastes three).
+pub const DIRECT_MIN_BATCH_WITH_FMA: usize = 3;
+
+/// Whether this CPU has fused multiply-add (tract's fast x86 and arm64 kernels use it; the
+/// direct engine is built for the portable target and does not).
+pub fn cpu_has_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 pub struct WhistleModel {
     path: PathBuf,
     direct: Option<crate::direct::DirectModel>,
+    /// Batches of at least this size go to `direct` (0: none).
+    direct_from_batch: usize,
     /// Typed model with the symbolic batch axis `N`.
     typed: TypedModel,
     batch: Symbol,
@@ -82,6 +112,7 @@ impl WhistleModel {
         let mut m = WhistleModel {
             path,
             direct: None,
+            direct_from_batch: 0,
             typed,
             batch: n,
             plans: vec![None; MAX_BATCH + 1],
@@ -92,7 +123,16 @@ impl WhistleModel {
         match wanted.as_str() {
             "tract" => {}
             "auto" | "direct" => match m.checked_direct() {
-                Ok(d) => m.direct = Some(d),
+                Ok(d) => {
+                    m.direct_from_batch = if wanted == "direct" || !cpu_has_fma() {
+                        1
+                    } else if d.macs_per_frame() <= DIRECT_MAX_MACS_WITH_FMA {
+                        DIRECT_MIN_BATCH_WITH_FMA
+                    } else {
+                        usize::MAX
+                    };
+                    m.direct = Some(d);
+                }
                 Err(e) if wanted == "direct" => return Err(e),
                 Err(e) => tracing::warn!(
                     model = %m.path.display(),
@@ -129,12 +169,41 @@ impl WhistleModel {
         Ok(d)
     }
 
-    /// The engine that runs [`WhistleModel::infer`].
-    pub fn engine(&self) -> Engine {
-        if self.direct.is_some() {
+    /// The engine [`WhistleModel::infer`] uses for a batch of `batch` frames.
+    pub fn engine_for(&self, batch: usize) -> Engine {
+        if self.direct.is_some() && batch >= self.direct_from_batch {
             Engine::Direct
         } else {
             Engine::Tract
+        }
+    }
+
+    /// Whether the direct engine is loaded (it runs the graph and agreed with tract).
+    pub fn has_direct(&self) -> bool {
+        self.direct.is_some()
+    }
+
+    /// Which engines run which batches, for the log.
+    pub fn engines(&self) -> String {
+        match (self.has_direct(), self.direct_from_batch) {
+            (false, _) | (true, usize::MAX) => "tract".into(),
+            (true, 0 | 1) => "direct".into(),
+            (true, n) => format!("direct (batches of {n}+ frames), tract (fewer)"),
+        }
+    }
+
+    /// [`WhistleModel::infer`] with the direct engine whatever the batch (tests, benches).
+    pub fn infer_direct(
+        &mut self,
+        frames: &[[f32; BINS]],
+        out: &mut Vec<f32>,
+    ) -> anyhow::Result<()> {
+        match &mut self.direct {
+            Some(d) => {
+                d.infer(frames, out);
+                Ok(())
+            }
+            None => bail!("{}: no direct engine for this model", self.path.display()),
         }
     }
 
@@ -164,11 +233,10 @@ impl WhistleModel {
 
     /// Whistle probability of every frame.
     pub fn infer(&mut self, frames: &[[f32; BINS]], out: &mut Vec<f32>) -> anyhow::Result<()> {
-        if let Some(d) = &mut self.direct {
-            d.infer(frames, out);
-            return Ok(());
+        match self.engine_for(frames.len()) {
+            Engine::Direct => self.infer_direct(frames, out),
+            Engine::Tract => self.infer_tract(frames, out),
         }
-        self.infer_tract(frames, out)
     }
 
     /// [`WhistleModel::infer`] with tract, in one call per up to [`MAX_BATCH`] frames.

@@ -8,7 +8,6 @@ use std::path::Path;
 
 use refsense_dsp::BINS;
 use whistle_inference::WhistleModel;
-use whistle_inference::model::Engine;
 
 #[derive(serde::Deserialize)]
 struct Reference {
@@ -41,23 +40,26 @@ fn check_reference(model_file: &str) {
         .map(|c| c.try_into().unwrap())
         .collect();
     let mut m = WhistleModel::load(&onnx).unwrap();
-    assert_eq!(
-        m.engine(),
-        Engine::Direct,
-        "{model_file}: the direct engine runs it"
-    );
-    // Batched (as the service runs the channels) and one frame at a time, and tract's.
-    let mut batched = Vec::new();
-    m.infer(&frames, &mut batched).unwrap();
-    let mut tract = Vec::new();
+    assert!(m.has_direct(), "{model_file}: the direct engine runs it");
+    // Each engine batched (as the service runs the channels) and one frame at a time, and
+    // whatever `infer` picks.
+    let (mut direct, mut tract, mut auto) = (Vec::new(), Vec::new(), Vec::new());
+    m.infer_direct(&frames, &mut direct).unwrap();
     m.infer_tract(&frames, &mut tract).unwrap();
+    m.infer(&frames, &mut auto).unwrap();
     let mut worst = 0.0f32;
     for (i, f) in frames.iter().enumerate() {
-        let single = m.infer_one(f).unwrap();
+        let mut one = Vec::new();
+        m.infer_direct(std::slice::from_ref(f), &mut one).unwrap();
+        let direct_one = one[0];
+        m.infer_tract(std::slice::from_ref(f), &mut one).unwrap();
         for (engine, got) in [
-            ("direct", batched[i]),
-            ("direct", single),
+            ("direct", direct[i]),
+            ("direct, one frame", direct_one),
             ("tract", tract[i]),
+            ("tract, one frame", one[0]),
+            ("infer", auto[i]),
+            ("infer_one", m.infer_one(f).unwrap()),
         ] {
             let err = (got - r.output[i]).abs();
             worst = worst.max(err);
@@ -112,7 +114,7 @@ fn engines_agree(model_file: &str, count: usize) {
         }
         let chunk = &frames[start..(start + n).min(frames.len())];
         start += n;
-        m.infer(chunk, &mut direct).unwrap();
+        m.infer_direct(chunk, &mut direct).unwrap();
         m.infer_tract(chunk, &mut tract).unwrap();
         assert_eq!(direct.len(), chunk.len());
         for (i, (d, t)) in direct.iter().zip(&tract).enumerate() {
@@ -191,4 +193,26 @@ fn models_that_break_the_io_contract_are_rejected_at_load() {
             "{e}"
         );
     }
+}
+
+/// Which engine runs which batch: forced by `REFSENSE_WHISTLE_ENGINE`, else the direct one for
+/// the shipped model's channel batches on every CPU (on CPUs with FMA not for single frames).
+#[test]
+fn the_engine_for_a_batch_follows_the_rule() {
+    use whistle_inference::model::{DIRECT_MIN_BATCH_WITH_FMA, Engine, cpu_has_fma};
+    let onnx = common::models_dir().join("whistle-ckcnn-tiny.onnx");
+    let m = WhistleModel::load(&onnx).unwrap();
+    assert_eq!(m.engine_for(4), Engine::Direct, "{}", m.engines());
+    let single = if cpu_has_fma() {
+        Engine::Tract
+    } else {
+        Engine::Direct
+    };
+    assert_eq!(m.engine_for(1), single, "{}", m.engines());
+    assert_eq!(
+        m.engine_for(DIRECT_MIN_BATCH_WITH_FMA),
+        Engine::Direct,
+        "{}",
+        m.engines()
+    );
 }
