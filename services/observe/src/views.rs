@@ -30,8 +30,8 @@ use foxglove::schemas::{
 };
 use refsense_msgs::raw::copy_payload_from;
 use refsense_msgs::{
-    CameraFrame, FRAME_MAX_BYTES, GameStateDecision, Gesture, GestureEvent, Header, KEYPOINTS,
-    KeypointSet, PixelFormat, SPECTRUM_BINS, Spectrum, Topic, WhistleEvent,
+    COCO_BONES, CameraFrame, FRAME_MAX_BYTES, GameStateDecision, Gesture, GestureEvent, Header,
+    KEYPOINTS, KeypointSet, PixelFormat, SPECTRUM_BINS, Spectrum, Topic, WhistleEvent,
 };
 use serde_json::json;
 
@@ -214,26 +214,6 @@ fn timestamp(ns: u64) -> Timestamp {
 fn colour(r: f64, g: f64, b: f64, a: f64) -> Option<Color> {
     Some(Color { r, g, b, a })
 }
-
-/// COCO-17 skeleton edges (MoveNet's joint order).
-const SKELETON: [(usize, usize); 16] = [
-    (0, 1),
-    (0, 2),
-    (1, 3),
-    (2, 4),
-    (5, 6),
-    (5, 7),
-    (7, 9),
-    (6, 8),
-    (8, 10),
-    (5, 11),
-    (6, 12),
-    (11, 12),
-    (11, 13),
-    (13, 15),
-    (12, 14),
-    (14, 16),
-];
 
 /// A rolling image of the last [`SPECTROGRAM_FRAMES`] feature frames of channel 0.
 #[derive(Debug)]
@@ -469,7 +449,7 @@ impl Converter {
             ..ImageAnnotations::default()
         };
         let mut bones = Vec::new();
-        for (a, b) in SKELETON {
+        for (a, b) in COCO_BONES {
             if ok(a) && ok(b) {
                 bones.push(pt(a));
                 bones.push(pt(b));
@@ -859,7 +839,7 @@ mod tests {
         let ann = ImageAnnotations::decode(&got[0].1[..]).unwrap();
         assert_eq!(ann.circles.len(), KEYPOINTS);
         assert_eq!(ann.points.len(), 2, "skeleton and ROI");
-        assert_eq!(ann.points[0].points.len(), 2 * SKELETON.len());
+        assert_eq!(ann.points[0].points.len(), 2 * COCO_BONES.len());
         assert!(ann.texts[0].text.contains("kick_in_left"));
 
         let d = GameStateDecision {

@@ -22,28 +22,6 @@ pub const ROI_RGB: RGBColor = RGBColor(255, 200, 0);
 /// Joints below [`SCORE_MIN`]: drawn small and grey, and no bone to them.
 const DIM_RGB: RGBColor = RGBColor(150, 150, 150);
 
-/// COCO-17 bones (MoveNet's keypoint order).
-pub const EDGES: [(usize, usize); 18] = [
-    (0, 1),
-    (0, 2),
-    (1, 3),
-    (2, 4),
-    (0, 5),
-    (0, 6),
-    (5, 7),
-    (7, 9),
-    (6, 8),
-    (8, 10),
-    (5, 6),
-    (5, 11),
-    (6, 12),
-    (11, 12),
-    (11, 13),
-    (13, 15),
-    (12, 14),
-    (14, 16),
-];
-
 /// One image through exactly the path of `pose-inference detect`.
 pub fn detect_image(
     pipeline: &mut PosePipeline,
@@ -81,7 +59,7 @@ pub fn render(img: &RgbImage, pose: &Pose) -> anyhow::Result<RgbImage> {
             .map_err(draw_err)?;
         let kp = &pose.keypoints;
         let at = |j: usize| (kp[j][0].round() as i32, kp[j][1].round() as i32);
-        for (a, b) in EDGES {
+        for (a, b) in refsense_msgs::COCO_BONES {
             if present(kp, a) && present(kp, b) {
                 canvas
                     .draw(&PathElement::new(

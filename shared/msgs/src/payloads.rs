@@ -344,6 +344,29 @@ impl RobotPose {
 /// COCO-17 keypoint order as MoveNet gives it.
 pub const KEYPOINTS: usize = 17;
 
+/// The COCO-17 skeleton's bones between [`KEYPOINTS`] (MoveNet's joint order), for drawing:
+/// the pictures of `pose-inference plot` and the Foxglove keypoint view.
+pub const COCO_BONES: [(usize, usize); 18] = [
+    (0, 1),
+    (0, 2),
+    (1, 3),
+    (2, 4),
+    (0, 5),
+    (0, 6),
+    (5, 7),
+    (7, 9),
+    (6, 8),
+    (8, 10),
+    (5, 6),
+    (5, 11),
+    (6, 12),
+    (11, 12),
+    (11, 13),
+    (13, 15),
+    (12, 14),
+    (14, 16),
+];
+
 crate::code_enum!(
     /// A referee gesture (`KeypointSet::frame_gesture`, `GestureEvent::gesture`).
     pub enum Gesture: u8 {
