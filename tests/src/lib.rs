@@ -171,12 +171,8 @@ impl Proc {
         let pid = p.pid();
         let mut sleeping = 0;
         wait_for(Duration::from_secs(60), || {
-            let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-            let state = stat
-                .rsplit(')')
-                .next()
-                .and_then(|r| r.split_whitespace().next());
-            sleeping = if state == Some("S") { sleeping + 1 } else { 0 };
+            let state = probe::proc_stat(pid).map(|s| s.0);
+            sleeping = if state == Some('S') { sleeping + 1 } else { 0 };
             std::thread::sleep(Duration::from_millis(20));
             (sleeping >= 10).then_some(())
         })

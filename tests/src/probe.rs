@@ -43,6 +43,17 @@ pub fn proc_sample(pid: u32) -> Option<ProcSample> {
     })
 }
 
+/// A process's state letter (`R`, `S`, ...) and its CPU time (utime + stime, clock ticks) from
+/// `/proc/<pid>/stat`; `None` once it is gone.
+pub fn proc_stat(pid: u32) -> Option<(char, u64)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // After the parenthesised name: field 3 (state) is index 0, utime and stime 11 and 12.
+    let fields: Vec<&str> = stat.rsplit(')').next()?.split_whitespace().collect();
+    let state = fields.first()?.chars().next()?;
+    let tick = |i: usize| fields.get(i).and_then(|v| v.parse::<u64>().ok());
+    Some((state, tick(11)? + tick(12)?))
+}
+
 /// iceoryx2's files for `prefix`: `/dev/shm/<prefix>*` and files named `<prefix>*` anywhere
 /// under `/tmp/iceoryx2` (node and service records, port tags, event files).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

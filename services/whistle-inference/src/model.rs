@@ -279,13 +279,8 @@ impl WhistleModel {
 /// The frames both engines run at load: features in [0, 1] as `FEATURES.md` defines them
 /// (silence, full scale, noise, a tone ridge over noise, a ramp).
 pub fn check_frames() -> Vec<[f32; BINS]> {
-    let mut state = 0x2545_f491_u32;
-    let mut noise = move || {
-        state ^= state << 13;
-        state ^= state >> 17;
-        state ^= state << 5;
-        (state >> 8) as f32 / (1u32 << 24) as f32
-    };
+    let mut rng = refsense_dsp::synth::Rng::new(0x2545_f491);
+    let mut noise = move || rng.uniform();
     let mut frames = vec![[0.0; BINS], [1.0; BINS]];
     for level in [0.2f32, 0.5, 0.8] {
         frames.push(core::array::from_fn(|_| level * noise()));

@@ -79,13 +79,8 @@ fn check_reference(model_file: &str) {
 fn engines_agree(model_file: &str, count: usize) {
     let onnx = common::models_dir().join(model_file);
     let mut m = WhistleModel::load(&onnx).unwrap();
-    let mut state = 0x9e37_79b9_u32;
-    let mut rnd = move || {
-        state ^= state << 13;
-        state ^= state >> 17;
-        state ^= state << 5;
-        (state >> 8) as f32 / (1u32 << 24) as f32
-    };
+    let mut rng = refsense_dsp::synth::Rng::new(0x9e37_79b9);
+    let mut rnd = move || rng.uniform();
     let mut frames = whistle_inference::model::check_frames();
     while frames.len() < count {
         let level = rnd();

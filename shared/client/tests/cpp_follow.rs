@@ -260,20 +260,9 @@ fn the_cpp_example_follows_a_whistle_to_a_decision_and_its_pose_turns_the_kick_i
     assert!(stats["poses_published"].as_u64().unwrap() >= 5, "{stats}");
 }
 
-/// user + system CPU time of a running process, ms (from /proc; the clock tick is 100 Hz).
+/// user + system CPU time of a running process, ms (the clock tick is 100 Hz).
 fn cpu_ms(pid: u32) -> f64 {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    let fields: Vec<&str> = stat
-        .rsplit(')')
-        .next()
-        .unwrap_or("")
-        .split_whitespace()
-        .collect();
-    let ticks: u64 = [11, 12]
-        .iter()
-        .filter_map(|&i| fields.get(i)?.parse::<u64>().ok())
-        .sum();
-    ticks as f64 * 10.0
+    refsense_tests::probe::proc_stat(pid).map_or(0, |s| s.1) as f64 * 10.0
 }
 
 /// The static library links with the system libraries the README names, and the program
