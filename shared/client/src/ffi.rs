@@ -674,6 +674,22 @@ mod tests {
     }
 
     #[test]
+    fn a_panic_inside_is_an_internal_error_with_a_message_not_an_unwind_into_c() {
+        assert_eq!(
+            guarded("refsense_client_test", || panic!("a bug")),
+            REFSENSE_ERROR_INTERNAL
+        );
+        // SAFETY: the last error is a NUL-terminated string owned by this thread.
+        let msg = unsafe { CStr::from_ptr(refsense_client_last_error()) };
+        assert!(
+            msg.to_str()
+                .unwrap()
+                .contains("internal error in refsense_client_test"),
+            "{msg:?}"
+        );
+    }
+
+    #[test]
     fn null_pointers_are_errors_with_a_message_not_crashes() {
         // SAFETY: NULL is allowed by every function's contract.
         unsafe {
