@@ -2,7 +2,7 @@
 //! recordings need no more memory than one chunk.
 
 use std::fs::File;
-use std::io::BufReader;
+use std::io::{BufReader, Read};
 use std::path::{Path, PathBuf};
 
 /// Sample formats the project accepts (the same set the capture devices deliver).
@@ -46,7 +46,7 @@ pub enum WavError {
 /// An open WAV file, read chunk by chunk into planar f32 in [-1, 1].
 pub struct WavStream {
     path: PathBuf,
-    reader: hound::WavReader<BufReader<File>>,
+    reader: Reader,
     format: Format,
     channels: usize,
     sample_rate_hz: u32,
@@ -118,8 +118,28 @@ impl WavStream {
                 found: spec.sample_rate,
             });
         }
+        let frames_total = u64::from(reader.duration());
+        // hound has parsed and checked the header and stands at the first sample. Samples whose
+        // container is exactly their width (every file the robots and the tools write) are read
+        // in blocks from there; hound's per-sample decoder costs ~70 instructions a sample
+        // (150 k per 4-channel whistle frame, more than the STFT). Any other layout stays
+        // with hound.
+        let packed = matches!(
+            (format, block_align(&path).map(|b| b / spec.channels)),
+            (Format::Int16, Some(2))
+                | (Format::Int24, Some(3))
+                | (Format::Int32 | Format::Float32, Some(4))
+        );
+        let reader = if packed {
+            Reader::Packed {
+                data: reader.into_inner(),
+                bytes: Vec::new(),
+            }
+        } else {
+            Reader::Hound(reader)
+        };
         Ok(WavStream {
-            frames_total: u64::from(reader.duration()),
+            frames_total,
             path,
             reader,
             format,
@@ -141,6 +161,11 @@ impl WavStream {
     pub fn sample_rate_hz(&self) -> u32 {
         self.sample_rate_hz
     }
+    /// Whether the samples are read in blocks (their container is exactly their width) or
+    /// through hound's per-sample decoder.
+    pub fn block_read(&self) -> bool {
+        matches!(self.reader, Reader::Packed { .. })
+    }
     /// Frames (samples per channel) the header announces.
     pub fn frames_total(&self) -> u64 {
         self.frames_total
@@ -159,34 +184,35 @@ impl WavStream {
         let remaining = (self.frames_total - self.frames_read).min(max_frames as u64) as usize;
         let wanted = remaining * self.channels;
         let mut got = 0usize;
-        let result = match self.format {
-            Format::Float32 => self.fill(wanted, &mut got, out, |s: f32| s),
-            Format::Int16 => self.fill(wanted, &mut got, out, |s: i32| s as f32 / 32_768.0),
-            Format::Int24 => self.fill(wanted, &mut got, out, |s: i32| s as f32 / 8_388_608.0),
-            Format::Int32 => self.fill(wanted, &mut got, out, |s: i32| s as f32 / 2_147_483_648.0),
+        let result = match &mut self.reader {
+            Reader::Packed { data, bytes } => {
+                read_packed(data, bytes, self.format, wanted, &mut got, out)
+            }
+            Reader::Hound(reader) => {
+                let r = reader;
+                let ch = self.channels;
+                match self.format {
+                    Format::Float32 => fill(r, ch, wanted, &mut got, out, |s: f32| s),
+                    Format::Int16 => {
+                        fill(r, ch, wanted, &mut got, out, |s: i32| s as f32 / 32_768.0)
+                    }
+                    Format::Int24 => fill(r, ch, wanted, &mut got, out, |s: i32| {
+                        s as f32 / 8_388_608.0
+                    }),
+                    Format::Int32 => fill(r, ch, wanted, &mut got, out, |s: i32| {
+                        s as f32 / 2_147_483_648.0
+                    }),
+                }
+                .map_err(|e| e.to_string())
+            }
         };
         let frames = got / self.channels;
         self.frames_read += frames as u64;
         match result {
             Ok(()) if got == wanted => Ok(frames),
             Ok(()) => Err(self.truncated("data ends early".into())),
-            Err(e) => Err(self.truncated(e.to_string())),
+            Err(e) => Err(self.truncated(e)),
         }
-    }
-
-    fn fill<S: hound::Sample>(
-        &mut self,
-        wanted: usize,
-        got: &mut usize,
-        out: &mut [Vec<f32>],
-        convert: impl Fn(S) -> f32,
-    ) -> Result<(), hound::Error> {
-        let channels = self.channels;
-        for s in self.reader.samples::<S>().take(wanted) {
-            out[*got % channels].push(convert(s?));
-            *got += 1;
-        }
-        Ok(())
     }
 
     fn truncated(&self, reason: String) -> WavError {
@@ -197,6 +223,108 @@ impl WavStream {
             reason,
         }
     }
+}
+
+/// Where the samples come from: the file itself in blocks (`Packed`), or hound's decoder.
+enum Reader {
+    Packed {
+        data: BufReader<File>,
+        /// The block being decoded, kept between calls.
+        bytes: Vec<u8>,
+    },
+    Hound(hound::WavReader<BufReader<File>>),
+}
+
+/// The block align (bytes per frame) of the `fmt ` chunk hound used: the chunks walked as
+/// hound walks them (unpadded lengths, the last `fmt ` before `data`); `None` when they cannot
+/// be walked (hound then reads the file as it has).
+fn block_align(path: &Path) -> Option<u16> {
+    let mut f = BufReader::new(File::open(path).ok()?);
+    let mut head = [0u8; 12];
+    f.read_exact(&mut head).ok()?;
+    if &head[..4] != b"RIFF" || &head[8..] != b"WAVE" {
+        return None;
+    }
+    let mut align = None;
+    loop {
+        let mut chunk = [0u8; 8];
+        f.read_exact(&mut chunk).ok()?;
+        let mut len = u64::from(u32::from_le_bytes(chunk[4..].try_into().ok()?));
+        match &chunk[..4] {
+            b"data" => return align,
+            b"fmt " if len >= 14 => {
+                let mut fmt = [0u8; 14];
+                f.read_exact(&mut fmt).ok()?;
+                align = Some(u16::from_le_bytes([fmt[12], fmt[13]]));
+                len -= 14;
+            }
+            _ => {}
+        }
+        std::io::copy(&mut (&mut f).take(len), &mut std::io::sink()).ok()?;
+    }
+}
+
+/// Reads `wanted` interleaved samples of a packed layout into the planar `out`; `got` counts
+/// the samples decoded (a short file leaves it below `wanted`).
+fn read_packed(
+    data: &mut BufReader<File>,
+    bytes: &mut Vec<u8>,
+    format: Format,
+    wanted: usize,
+    got: &mut usize,
+    out: &mut [Vec<f32>],
+) -> Result<(), String> {
+    let width = match format {
+        Format::Int16 => 2,
+        Format::Int24 => 3,
+        Format::Int32 | Format::Float32 => 4,
+    };
+    bytes.resize(wanted * width, 0);
+    let mut filled = 0;
+    while filled < bytes.len() {
+        match data.read(&mut bytes[filled..]) {
+            Ok(0) => break,
+            Ok(n) => filled += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e.to_string()),
+        }
+    }
+    let samples = filled / width;
+    let channels = out.len();
+    for c in out.iter_mut() {
+        c.reserve(samples / channels + 1);
+    }
+    let decode = |b: &[u8]| -> f32 {
+        match format {
+            Format::Int16 => f32::from(i16::from_le_bytes([b[0], b[1]])) / 32_768.0,
+            Format::Int24 => (i32::from_le_bytes([0, b[0], b[1], b[2]]) >> 8) as f32 / 8_388_608.0,
+            Format::Int32 => i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32 / 2_147_483_648.0,
+            Format::Float32 => f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+        }
+    };
+    // Frame by frame; a frame cut short by the end of the file keeps its first channels.
+    for frame in bytes[..samples * width].chunks(width * channels) {
+        for (c, b) in out.iter_mut().zip(frame.chunks_exact(width)) {
+            c.push(decode(b));
+        }
+    }
+    *got = samples;
+    Ok(())
+}
+
+fn fill<S: hound::Sample>(
+    reader: &mut hound::WavReader<BufReader<File>>,
+    channels: usize,
+    wanted: usize,
+    got: &mut usize,
+    out: &mut [Vec<f32>],
+    convert: impl Fn(S) -> f32,
+) -> Result<(), hound::Error> {
+    for s in reader.samples::<S>().take(wanted) {
+        out[*got % channels].push(convert(s?));
+        *got += 1;
+    }
+    Ok(())
 }
 
 /// A whole WAV file in memory, planar.
@@ -332,6 +460,119 @@ mod tests {
         write_i16(&low, 8_000, &[vec![0.0; 10]]).unwrap();
         let e = read(&low).unwrap_err().to_string();
         assert!(e.contains("low.wav") && e.contains("8000 Hz"), "{e}");
+    }
+
+    /// Every sample as hound decodes it, interleaved, scaled as `read_chunk` scales.
+    fn hound_samples(p: &Path) -> Vec<f32> {
+        let mut r = hound::WavReader::open(p).unwrap();
+        let spec = r.spec();
+        match spec.sample_format {
+            hound::SampleFormat::Float => r.samples::<f32>().map(Result::unwrap).collect(),
+            hound::SampleFormat::Int => {
+                let scale = f64::from(1u32 << (spec.bits_per_sample - 1)) as f32;
+                r.samples::<i32>()
+                    .map(|s| s.unwrap() as f32 / scale)
+                    .collect()
+            }
+        }
+    }
+
+    fn interleaved(p: &Path, chunk: usize) -> Vec<f32> {
+        let mut stream = WavStream::open(p).unwrap();
+        let mut buf = vec![Vec::new(); stream.channels()];
+        let mut all = Vec::new();
+        while stream.read_chunk(chunk, &mut buf).unwrap() > 0 {
+            for i in 0..buf[0].len() {
+                all.extend(buf.iter().map(|c| c[i]));
+            }
+        }
+        all
+    }
+
+    #[test]
+    fn block_reading_gives_exactly_hounds_samples_whatever_the_layout() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut rng = crate::synth::Rng::new(11);
+        let formats = [
+            (16, 2, hound::SampleFormat::Int),
+            (24, 3, hound::SampleFormat::Int),
+            (32, 4, hound::SampleFormat::Int),
+            (32, 4, hound::SampleFormat::Float),
+            // 24-bit samples in 4-byte containers: not packed, read by hound.
+            (24, 4, hound::SampleFormat::Int),
+        ];
+        for (bits, bytes, fmt) in formats {
+            for channels in [1u16, 3, 4, 8] {
+                let p = dir
+                    .path()
+                    .join(format!("{bits}-{bytes}-{fmt:?}-{channels}.wav"));
+                let spec_ex = hound::WavSpecEx {
+                    spec: spec(channels, 48_000, bits, fmt),
+                    bytes_per_sample: bytes,
+                };
+                let mut w = hound::WavWriter::new_with_spec_ex(
+                    std::io::BufWriter::new(File::create(&p).unwrap()),
+                    spec_ex,
+                )
+                .unwrap();
+                let full = 1i64 << (bits - 1);
+                for i in 0..channels as usize * 1_003 {
+                    // The extremes first, then random values over the whole range.
+                    let u = match i {
+                        0 => -1.0,
+                        1 => 1.0,
+                        _ => f64::from(rng.uniform()) * 2.0 - 1.0,
+                    };
+                    match fmt {
+                        hound::SampleFormat::Float => w.write_sample(u as f32).unwrap(),
+                        hound::SampleFormat::Int => {
+                            let v = ((u * full as f64) as i64).clamp(-full, full - 1);
+                            w.write_sample(v as i32).unwrap()
+                        }
+                    }
+                }
+                w.finalize().unwrap();
+                assert_eq!(
+                    WavStream::open(&p).unwrap().block_read(),
+                    bits == bytes * 8,
+                    "{p:?}"
+                );
+                let want = hound_samples(&p);
+                assert_eq!(want.len(), channels as usize * 1_003);
+                for chunk in [1, 7, 1_003, 65_536] {
+                    let got = interleaved(&p, chunk);
+                    assert!(
+                        got.iter()
+                            .zip(&want)
+                            .all(|(a, b)| a.to_bits() == b.to_bits())
+                            && got.len() == want.len(),
+                        "{bits}-bit in {bytes} bytes, {fmt:?}, {channels} channels, chunks of {chunk}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn chunks_before_the_samples_are_skipped() {
+        let dir = tempfile::tempdir().unwrap();
+        let plain = dir.path().join("plain.wav");
+        let x: Vec<f32> = (0..500).map(|i| (i as f32 * 0.01).sin() * 0.5).collect();
+        write_i16(&plain, 48_000, &[x.clone(), x]).unwrap();
+        let bytes = std::fs::read(&plain).unwrap();
+        // hound writes RIFF, fmt, then data: put a LIST chunk between.
+        let data_at = bytes.windows(4).position(|w| w == b"data").unwrap();
+        let mut with_list = bytes[..data_at].to_vec();
+        with_list.extend_from_slice(b"LIST");
+        with_list.extend_from_slice(&6u32.to_le_bytes());
+        with_list.extend_from_slice(b"INFOxy");
+        with_list.extend_from_slice(&bytes[data_at..]);
+        let riff = (with_list.len() - 8) as u32;
+        with_list[4..8].copy_from_slice(&riff.to_le_bytes());
+        let listed = dir.path().join("listed.wav");
+        std::fs::write(&listed, &with_list).unwrap();
+        assert_eq!(interleaved(&listed, 100), interleaved(&plain, 100));
+        assert_eq!(interleaved(&listed, 100), hound_samples(&listed));
     }
 
     #[test]
