@@ -805,8 +805,14 @@ fn run_step(step: &Step, bufs: &mut [Vec<V>]) {
             let (x, y) = pair(bufs, src, dst);
             unary(op, x, y);
         }
-        Step::Add { a, b, dst } => binary(bufs, a, b, dst, |p, q| p + q),
-        Step::Sub { a, b, dst } => binary(bufs, a, b, dst, |p, q| p - q),
+        #[cfg(target_arch = "x86_64")]
+        Step::Add { a, b, dst } => binary(bufs, a, b, dst, sse::add),
+        #[cfg(target_arch = "x86_64")]
+        Step::Sub { a, b, dst } => binary(bufs, a, b, dst, sse::sub),
+        #[cfg(not(target_arch = "x86_64"))]
+        Step::Add { a, b, dst } => binary(bufs, a, b, dst, |p, q| lanes2(p, q, |p, q| p + q)),
+        #[cfg(not(target_arch = "x86_64"))]
+        Step::Sub { a, b, dst } => binary(bufs, a, b, dst, |p, q| lanes2(p, q, |p, q| p - q)),
         Step::ReduceMaxLast {
             src,
             dst,
@@ -847,17 +853,129 @@ fn run_step(step: &Step, bufs: &mut [Vec<V>]) {
     }
 }
 
-fn binary(bufs: &mut [Vec<V>], a: usize, b: usize, dst: usize, f: impl Fn(f32, f32) -> f32) {
+fn binary(bufs: &mut [Vec<V>], a: usize, b: usize, dst: usize, f: impl Fn(V, V) -> V) {
     let mut out = std::mem::take(&mut bufs[dst]);
     for ((o, p), q) in out.iter_mut().zip(&bufs[a]).zip(&bufs[b]) {
-        for l in 0..LANES {
-            o[l] = f(p[l], q[l]);
-        }
+        *o = f(*p, *q);
     }
     bufs[dst] = out;
 }
 
+#[cfg(not(target_arch = "x86_64"))]
+#[inline(always)]
+fn lanes2(p: V, q: V, f: impl Fn(f32, f32) -> f32) -> V {
+    V(core::array::from_fn(|l| f(p[l], q[l])))
+}
+
+/// The elementwise steps in SSE (baseline on x86-64): the same operations in the same order as
+/// their per-lane forms in [`unary`], so the results are bit for bit the same (a test sweeps
+/// them), in a fraction of the instructions: the compiler left those per-lane loops, with
+/// `f32::max`'s NaN rule and `clamp`'s checks, at ~59 instructions for one vector ELU.
+#[cfg(target_arch = "x86_64")]
+mod sse {
+    use super::V;
+    use core::arch::x86_64::{
+        __m128, _mm_add_epi32, _mm_add_ps, _mm_castps_si128, _mm_castsi128_ps, _mm_load_ps,
+        _mm_max_ps, _mm_min_ps, _mm_mul_ps, _mm_set1_epi32, _mm_set1_ps, _mm_setzero_ps,
+        _mm_slli_epi32, _mm_store_ps, _mm_sub_epi32, _mm_sub_ps,
+    };
+
+    #[inline(always)]
+    fn ld(v: &V) -> __m128 {
+        // SAFETY: V is 16-byte aligned and holds 4 floats: one aligned __m128.
+        unsafe { _mm_load_ps(v.0.as_ptr()) }
+    }
+
+    #[inline(always)]
+    fn st(x: __m128) -> V {
+        let mut v = V::default();
+        // SAFETY: as in `ld`.
+        unsafe { _mm_store_ps(v.0.as_mut_ptr(), x) };
+        v
+    }
+
+    #[inline(always)]
+    pub fn add(a: V, b: V) -> V {
+        // SAFETY: SSE register arithmetic, baseline on every x86-64 CPU.
+        st(unsafe { _mm_add_ps(ld(&a), ld(&b)) })
+    }
+
+    #[inline(always)]
+    pub fn sub(a: V, b: V) -> V {
+        // SAFETY: SSE register arithmetic, baseline on every x86-64 CPU.
+        st(unsafe { _mm_sub_ps(ld(&a), ld(&b)) })
+    }
+
+    /// [`super::exp`], four lanes at once. `clamp` keeps NaN: `minps`/`maxps` return their
+    /// second operand when one is NaN, so x goes second.
+    #[inline(always)]
+    fn exp(x: __m128) -> __m128 {
+        use super::exp_consts::*;
+        // SAFETY: SSE and SSE2 register arithmetic, baseline on every x86-64 CPU.
+        unsafe {
+            let x = _mm_min_ps(_mm_set1_ps(HI), _mm_max_ps(_mm_set1_ps(LO), x));
+            let t = _mm_add_ps(_mm_mul_ps(x, _mm_set1_ps(LOG2E)), _mm_set1_ps(ROUND));
+            let n = _mm_sub_ps(t, _mm_set1_ps(ROUND));
+            let r = _mm_sub_ps(
+                _mm_sub_ps(x, _mm_mul_ps(n, _mm_set1_ps(LN2_HI))),
+                _mm_mul_ps(n, _mm_set1_ps(LN2_LO)),
+            );
+            let mut p = _mm_set1_ps(P[0]);
+            for c in &P[1..] {
+                p = _mm_add_ps(_mm_mul_ps(p, r), _mm_set1_ps(*c));
+            }
+            let er = _mm_add_ps(
+                _mm_add_ps(_mm_mul_ps(_mm_mul_ps(p, r), r), r),
+                _mm_set1_ps(1.0),
+            );
+            let bits = _mm_sub_epi32(_mm_castps_si128(t), _mm_set1_epi32(ROUND_BITS as i32));
+            let scale = _mm_slli_epi32::<23>(_mm_add_epi32(bits, _mm_set1_epi32(127)));
+            _mm_mul_ps(er, _mm_castsi128_ps(scale))
+        }
+    }
+
+    pub fn relu(x: &[V], y: &mut [V]) {
+        for (o, i) in y.iter_mut().zip(x) {
+            // SAFETY: SSE register arithmetic, baseline on every x86-64 CPU.
+            *o = st(unsafe { _mm_max_ps(ld(i), _mm_setzero_ps()) });
+        }
+    }
+
+    pub fn exp_all(x: &[V], y: &mut [V]) {
+        for (o, i) in y.iter_mut().zip(x) {
+            *o = st(exp(ld(i)));
+        }
+    }
+
+    /// `max(v, 0) + (exp(min(v, 0)) - 1)`; `f32::max`/`min` against 0 give 0 for NaN, as
+    /// `maxps`/`minps` with 0 second do.
+    pub fn elu(x: &[V], y: &mut [V]) {
+        for (o, i) in y.iter_mut().zip(x) {
+            // SAFETY: SSE register arithmetic, baseline on every x86-64 CPU.
+            *o = st(unsafe {
+                let (v, zero) = (ld(i), _mm_setzero_ps());
+                let e = _mm_sub_ps(exp(_mm_min_ps(v, zero)), _mm_set1_ps(1.0));
+                _mm_add_ps(_mm_max_ps(v, zero), e)
+            });
+        }
+    }
+}
+
 fn unary(op: Unary, x: &[V], y: &mut [V]) {
+    match op {
+        #[cfg(target_arch = "x86_64")]
+        Unary::Relu => sse::relu(x, y),
+        #[cfg(target_arch = "x86_64")]
+        Unary::Exp => sse::exp_all(x, y),
+        #[cfg(target_arch = "x86_64")]
+        Unary::Elu => sse::elu(x, y),
+        _ => unary_lanes(op, x, y),
+    }
+}
+
+/// The elementwise steps lane by lane: the definition (and the arm64 path) that the SSE forms
+/// equal bit for bit.
+fn unary_lanes(op: Unary, x: &[V], y: &mut [V]) {
     macro_rules! each {
         (|$v:ident| $e:expr) => {
             for (o, i) in y.iter_mut().zip(x) {
@@ -908,9 +1026,7 @@ fn pack_conv(w: &[f32], b: &[f32], cout: usize, cin: usize, k: usize) -> (Vec<V>
 }
 
 /// `y[co][t] = b[co] + sum_ci sum_j w[co][ci][j] * x[ci][t + j]`, every lane at once, with
-/// `w` and `b` from [`pack_conv`]. For each output position, [`CO_BLOCK`] output channels stay
-/// in registers over the whole `ci`, `j` sum: each input value is loaded once per block and
-/// each multiply-add is one vector multiply (weight from memory) and one add.
+/// `w` and `b` from [`pack_conv`], one block of [`CO_BLOCK`] output channels at a time.
 #[allow(clippy::too_many_arguments)]
 fn conv1d(
     x: &[V],
@@ -923,15 +1039,56 @@ fn conv1d(
     y: &mut [V],
 ) {
     let len_out = len_in - k + 1;
+    assert!(k >= 1 && x.len() >= cin * len_in && y.len() >= cout * len_out);
     for cb in 0..cout.div_ceil(CO_BLOCK) {
         let wb = &w[cb * cin * k * CO_BLOCK..(cb + 1) * cin * k * CO_BLOCK];
-        let bias = &b[cb * CO_BLOCK..(cb + 1) * CO_BLOCK];
+        let bias: &[f32; CO_BLOCK] = b[cb * CO_BLOCK..(cb + 1) * CO_BLOCK]
+            .try_into()
+            .expect("CO_BLOCK biases");
         let channels = CO_BLOCK.min(cout - cb * CO_BLOCK);
+        let yb = &mut y[cb * CO_BLOCK * len_out..(cb * CO_BLOCK + channels) * len_out];
+        let block = ConvBlock {
+            x: &x[..cin * len_in],
+            cin,
+            len_in,
+            w: wb,
+            bias,
+            k,
+        };
+        #[cfg(target_arch = "x86_64")]
+        block.run_sse(yb);
+        #[cfg(not(target_arch = "x86_64"))]
+        block.run(yb);
+    }
+}
+
+/// One block of [`CO_BLOCK`] output channels of a conv: for each output position the block's
+/// accumulators stay in registers over the whole `ci`, `j` sum, each input value is loaded
+/// once and each multiply-add is a vector multiply (weight from memory) and an add.
+struct ConvBlock<'a> {
+    /// `[cin][len_in]`.
+    x: &'a [V],
+    cin: usize,
+    len_in: usize,
+    /// `[ci][j][c]`, `cin * k * CO_BLOCK`.
+    w: &'a [V],
+    bias: &'a [f32; CO_BLOCK],
+    k: usize,
+}
+
+impl ConvBlock<'_> {
+    /// Portable form (what LLVM vectorises for NEON on arm64); the x86-64 kernel is checked
+    /// bit for bit against it.
+    #[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+    fn run(&self, y: &mut [V]) {
+        let (k, len_in) = (self.k, self.len_in);
+        let len_out = len_in - k + 1;
+        let channels = y.len() / len_out;
         for t in 0..len_out {
-            let mut acc: [V; CO_BLOCK] = core::array::from_fn(|c| V::splat(bias[c]));
-            for ci in 0..cin {
-                let xs = &x[ci * len_in + t..ci * len_in + t + k];
-                let wc = &wb[ci * k * CO_BLOCK..(ci + 1) * k * CO_BLOCK];
+            let mut acc: [V; CO_BLOCK] = core::array::from_fn(|c| V::splat(self.bias[c]));
+            for ci in 0..self.cin {
+                let xs = &self.x[ci * len_in + t..ci * len_in + t + k];
+                let wc = &self.w[ci * k * CO_BLOCK..(ci + 1) * k * CO_BLOCK];
                 for (v, wj) in xs.iter().zip(wc.chunks_exact(CO_BLOCK)) {
                     let wj: &[V; CO_BLOCK] = wj.try_into().expect("CO_BLOCK weights");
                     for c in 0..CO_BLOCK {
@@ -942,10 +1099,77 @@ fn conv1d(
                 }
             }
             for (c, a) in acc.iter().enumerate().take(channels) {
-                y[(cb * CO_BLOCK + c) * len_out + t] = *a;
+                y[c * len_out + t] = *a;
             }
         }
     }
+
+    /// The same sums in the same order with SSE intrinsics (SSE2 is part of x86-64, so every
+    /// x86-64 CPU, the NAO's Atom included, runs it). Written out because the compiler's
+    /// vectorisation of [`Self::run`] is fragile: it spent ~150 k instructions per 4-channel
+    /// frame on index arithmetic and bounds checks, and small changes to it spilled the
+    /// accumulators. Here the inner loop is a load per input value and a load-multiply-add per
+    /// weight, nothing else.
+    #[cfg(target_arch = "x86_64")]
+    fn run_sse(&self, y: &mut [V]) {
+        use core::arch::x86_64::{_mm_add_ps, _mm_load_ps, _mm_mul_ps, _mm_set1_ps, _mm_store_ps};
+        let (k, len_in, cin) = (self.k, self.len_in, self.cin);
+        let len_out = len_in - k + 1;
+        let channels = y.len() / len_out;
+        // What the pointer walks below rely on.
+        assert!(k >= 1 && len_out >= 1 && (1..=CO_BLOCK).contains(&channels));
+        assert!(self.x.len() == cin * len_in && self.w.len() == cin * k * CO_BLOCK);
+        assert!(y.len() == channels * len_out);
+        let x = self.x.as_ptr().cast::<f32>();
+        let w = self.w.as_ptr().cast::<f32>();
+        for t in 0..len_out {
+            // SAFETY: SSE2 is baseline on x86-64. V is 16-byte aligned and LANES = 4 floats, so
+            // every `V` is one aligned __m128. Reads: x[ci * len_in + t + j] for ci < cin,
+            // j < k, and t + j <= len_out - 1 + k - 1 = len_in - 1, inside x (asserted
+            // length cin * len_in); w[(ci * k + j) * CO_BLOCK + c] < cin * k * CO_BLOCK = w's
+            // asserted length. Writes: y[c * len_out + t] for c < channels, inside y.
+            unsafe {
+                let mut acc: [_; CO_BLOCK] = core::array::from_fn(|c| _mm_set1_ps(self.bias[c]));
+                let mut wp = w;
+                for ci in 0..cin {
+                    let xp = x.add((ci * len_in + t) * LANES);
+                    for j in 0..k {
+                        let v = _mm_load_ps(xp.add(j * LANES));
+                        for (c, a) in acc.iter_mut().enumerate() {
+                            *a = _mm_add_ps(*a, _mm_mul_ps(_mm_load_ps(wp.add(c * LANES)), v));
+                        }
+                        wp = wp.add(CO_BLOCK * LANES);
+                    }
+                }
+                let yp = y.as_mut_ptr().cast::<f32>();
+                for (c, a) in acc.iter().enumerate().take(channels) {
+                    _mm_store_ps(yp.add((c * len_out + t) * LANES), *a);
+                }
+            }
+        }
+    }
+}
+
+/// The constants of [`exp`] (and of its SSE form).
+mod exp_consts {
+    pub const LO: f32 = -87.0;
+    pub const HI: f32 = 88.0;
+    pub const LOG2E: f32 = std::f32::consts::LOG2_E;
+    pub const LN2_HI: f32 = 0.693_359_4;
+    pub const LN2_LO: f32 = -2.121_944_4e-4;
+    /// Adding and subtracting 1.5 * 2^23 rounds to the nearest integer (round-to-even).
+    pub const ROUND: f32 = 12_582_912.0;
+    /// The bits of ROUND: `bits(t) - ROUND_BITS` is `n` as an integer.
+    pub const ROUND_BITS: u32 = 0x4B40_0000;
+    /// `e^r ~ 1 + r + r^2 p(r)`, p by Horner from the highest power.
+    pub const P: [f32; 6] = [
+        1.987_569_1e-4,
+        1.398_199_9e-3,
+        8.333_452e-3,
+        4.166_579_6e-2,
+        1.666_666_5e-1,
+        0.5,
+    ];
 }
 
 /// `e^x` in single precision without a branch or a libm call, so loops over it vectorise
@@ -954,21 +1178,12 @@ fn conv1d(
 /// (the true value underflows), above 88 a large finite value; NaN stays NaN.
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {
-    const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const LN2_HI: f32 = 0.693_359_4;
-    const LN2_LO: f32 = -2.121_944_4e-4;
-    // Adding and subtracting 1.5 * 2^23 rounds to the nearest integer (round-to-even).
-    const ROUND: f32 = 12_582_912.0;
-    // The bits of ROUND: `bits(t) - ROUND_BITS` is `n` as an integer.
-    const ROUND_BITS: u32 = 0x4B40_0000;
-    let x = x.clamp(-87.0, 88.0);
+    use exp_consts::*;
+    let x = x.clamp(LO, HI);
     let t = x * LOG2E + ROUND;
     let n = t - ROUND;
     let r = x - n * LN2_HI - n * LN2_LO;
-    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
-        + 1.666_666_5e-1)
-        * r
-        + 0.5;
+    let p = ((((P[0] * r + P[1]) * r + P[2]) * r + P[3]) * r + P[4]) * r + P[5];
     let er = p * r * r + r + 1.0;
     // 2^n from n's integer bits (|n| <= 127), in integer lanes: no float-to-int conversion.
     let scale = f32::from_bits(t.to_bits().wrapping_sub(ROUND_BITS).wrapping_add(127) << 23);
@@ -996,25 +1211,96 @@ mod tests {
     }
 
     #[test]
-    fn packed_conv_agrees_with_the_plain_sum_for_whole_and_partial_channel_blocks() {
-        for cout in [2, 8, 11] {
-            check_conv(3, cout, 5, 23);
+    fn elementwise_steps_equal_their_per_lane_definitions_bit_for_bit() {
+        // A sweep over the whole float line that matters (past exp's clamps both ways), the
+        // special values, and random values.
+        let mut vals: Vec<f32> = (-2_000..=2_000).map(|i| i as f32 * 0.05).collect();
+        vals.extend([
+            0.0, -0.0, 1e-30, -1e-30, 87.0, -87.0, 88.5, -88.5, 1e30, -1e30,
+        ]);
+        vals.extend([
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            f32::MIN_POSITIVE,
+        ]);
+        let mut rng = refsense_dsp::synth::Rng::new(9);
+        vals.extend((0..4_000).map(|_| (rng.uniform() - 0.5) * 40.0));
+        while !vals.len().is_multiple_of(LANES) {
+            vals.push(0.5);
         }
-        check_conv(16, 16, 1, 9);
+        let x: Vec<V> = vals
+            .chunks_exact(LANES)
+            .map(|c| V(c.try_into().unwrap()))
+            .collect();
+        let same = |a: &[V], b: &[V]| {
+            a.iter()
+                .flat_map(|v| v.0)
+                .map(f32::to_bits)
+                .eq(b.iter().flat_map(|v| v.0).map(f32::to_bits))
+        };
+        for op in [Unary::Relu, Unary::Exp, Unary::Elu] {
+            let (mut fast, mut slow) = (vec![V::default(); x.len()], vec![V::default(); x.len()]);
+            unary(op, &x, &mut fast);
+            unary_lanes(op, &x, &mut slow);
+            assert!(same(&fast, &slow), "{op:?}");
+        }
+        let y: Vec<V> = x.iter().rev().copied().collect();
+        let mut bufs = vec![x.clone(), y.clone(), vec![V::default(); x.len()]];
+        for (step, f) in [
+            (
+                Step::Add { a: 0, b: 1, dst: 2 },
+                (|p, q| p + q) as fn(f32, f32) -> f32,
+            ),
+            (Step::Sub { a: 0, b: 1, dst: 2 }, |p, q| p - q),
+        ] {
+            run_step(&step, &mut bufs);
+            let want: Vec<V> = x
+                .iter()
+                .zip(&y)
+                .map(|(p, q)| V(core::array::from_fn(|l| f(p[l], q[l]))))
+                .collect();
+            assert!(same(&bufs[2], &want));
+        }
     }
 
-    fn check_conv(cin: usize, cout: usize, k: usize, len_in: usize) {
+    #[test]
+    fn packed_conv_is_the_plain_sum_bit_for_bit_over_many_shapes() {
+        // The model's convs (1 -> 16 x 15 over 96, 16 -> 16 x 15 over 41, x 7 over 13, 1x1s)
+        // and partial channel blocks, short and long rows.
+        let shapes = [
+            (1, 16, 15, 96),
+            (16, 16, 15, 41),
+            (16, 16, 7, 13),
+            (16, 16, 1, 82),
+            (1, 16, 1, 96),
+            (3, 2, 5, 23),
+            (3, 8, 5, 23),
+            (3, 11, 5, 23),
+            (5, 17, 3, 3),
+            (2, 1, 1, 1),
+        ];
+        let mut rng = refsense_dsp::synth::Rng::new(5);
+        for (cin, cout, k, len_in) in shapes {
+            check_conv(&mut rng, cin, cout, k, len_in);
+        }
+    }
+
+    /// The kernel against the plain sum in the same order (bias, then ci, then j), which
+    /// float arithmetic makes bit for bit the same; on x86-64 also the portable form.
+    fn check_conv(
+        rng: &mut refsense_dsp::synth::Rng,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        len_in: usize,
+    ) {
+        let mut r = || rng.uniform() * 2.0 - 1.0;
         let x: Vec<V> = (0..cin * len_in)
-            .map(|i| {
-                V(core::array::from_fn(|l| {
-                    ((i * 7 + l * 3) % 11) as f32 - 5.0
-                }))
-            })
+            .map(|_| V(core::array::from_fn(|_| r() * 3.0)))
             .collect();
-        let w: Vec<f32> = (0..cout * cin * k)
-            .map(|i| ((i * 5) % 7) as f32 * 0.25 - 0.5)
-            .collect();
-        let b: Vec<f32> = (0..cout).map(|c| c as f32 * 0.5 - 1.0).collect();
+        let w: Vec<f32> = (0..cout * cin * k).map(|_| r()).collect();
+        let b: Vec<f32> = (0..cout).map(|_| r()).collect();
         let len_out = len_in - k + 1;
         let mut y = vec![V::default(); cout * len_out];
         let (wp, bp) = pack_conv(&w, &b, cout, cin, k);
@@ -1028,9 +1314,32 @@ mod tests {
                             want += w[(co * cin + ci) * k + j] * x[ci * len_in + t + j][l];
                         }
                     }
-                    assert!((y[co * len_out + t][l] - want).abs() < 1e-4, "{co} {t} {l}");
+                    let got = y[co * len_out + t][l];
+                    assert_eq!(
+                        got.to_bits(),
+                        want.to_bits(),
+                        "{cin}->{cout} x{k} over {len_in}: {co} {t} {l}"
+                    );
                 }
             }
+        }
+        // The portable form gives the same, block by block.
+        for cb in 0..cout.div_ceil(CO_BLOCK) {
+            let channels = CO_BLOCK.min(cout - cb * CO_BLOCK);
+            let block = ConvBlock {
+                x: &x,
+                cin,
+                len_in,
+                w: &wp[cb * cin * k * CO_BLOCK..(cb + 1) * cin * k * CO_BLOCK],
+                bias: bp[cb * CO_BLOCK..(cb + 1) * CO_BLOCK].try_into().unwrap(),
+                k,
+            };
+            let mut yb = vec![V::default(); channels * len_out];
+            block.run(&mut yb);
+            assert_eq!(
+                yb,
+                y[cb * CO_BLOCK * len_out..(cb * CO_BLOCK + channels) * len_out]
+            );
         }
     }
 }
