@@ -10,6 +10,7 @@ pub mod movenet;
 pub mod onnx;
 pub mod pipeline;
 pub mod plot;
+pub mod schedule;
 pub mod service;
 pub mod temporal;
 

@@ -5,12 +5,15 @@
 use std::path::{Path, PathBuf};
 
 use clap::{Parser, Subcommand};
-use refsense_msgs::{CameraFrame, GestureEvent, Header, KeypointSet, Stage, monotonic_ns};
+use refsense_msgs::{
+    CameraFrame, GameStateDecision, GestureEvent, Header, KeypointSet, Stage, monotonic_ns,
+};
 use refsense_transport::{Transport, Waiter};
 
 use pose_inference::frame::RegionSpec;
 use pose_inference::pipeline::{Pose, PosePipeline};
 use pose_inference::plot;
+use pose_inference::schedule::{ScheduleConfig, Watch};
 use pose_inference::service::{FrameId, FrameResult, PoseService};
 use pose_inference::temporal::{TemporalConfig, TemporalFilter};
 use pose_inference::{GESTURE_MODEL, MOVENET_MODEL, default_model};
@@ -45,6 +48,15 @@ enum Command {
         /// paper's fixed region), `full`, or X,Y,W,H in frame pixels.
         #[arg(long, default_value = "paper")]
         roi: RegionSpec,
+        /// Which frames to look at: `always`, or `signals`: only while the referee may be
+        /// signalling by team-comms' decision (STANDBY; a set play with the kicking team
+        /// hidden), and every frame until a decision has arrived.
+        #[arg(long, default_value = "always")]
+        watch: Watch,
+        /// Frames looked at per second at most (0 = every frame); must leave the frames closer
+        /// together than --max-gap-ms.
+        #[arg(long, default_value_t = 0.0)]
+        rate_hz: f64,
     },
     /// Print one JSON line per image: gesture, probability, keypoints in image pixels.
     Detect {
@@ -91,8 +103,19 @@ fn main() -> std::process::ExitCode {
         PosePipeline::load(&movenet, &mlp)
     };
     let result = match args.command {
-        None => load().and_then(|p| run(p, RegionSpec::Paper, temporal)),
-        Some(Command::Run { roi }) => load().and_then(|p| run(p, roi, temporal)),
+        None => load().and_then(|p| run(p, RegionSpec::Paper, temporal, ScheduleConfig::default())),
+        Some(Command::Run {
+            roi,
+            watch,
+            rate_hz,
+        }) => {
+            let schedule = ScheduleConfig { watch, rate_hz };
+            schedule
+                .check(args.max_gap_ms)
+                .map_err(anyhow::Error::msg)
+                .and_then(|()| load())
+                .and_then(|p| run(p, roi, temporal, schedule))
+        }
         Some(Command::Detect {
             roi,
             sequence,
@@ -129,18 +152,33 @@ fn run(
     pipeline: PosePipeline,
     region: RegionSpec,
     temporal: TemporalConfig,
+    schedule: ScheduleConfig,
 ) -> anyhow::Result<std::process::ExitCode> {
     let transport = Transport::new("pose-inference")?;
     let frames = transport.subscriber::<CameraFrame>()?;
+    let decisions = transport.subscriber::<GameStateDecision>()?;
     let mut keypoints = transport.publisher::<KeypointSet>()?;
     let mut events = transport.publisher::<GestureEvent>()?;
-    let mut service = PoseService::new(pipeline, region, temporal);
+    let mut service = PoseService::new(pipeline, region, temporal).with_schedule(schedule);
     tracing::info!(
         ?region,
         min_frames = temporal.min_frames,
+        watch = ?schedule.watch,
+        rate_hz = schedule.rate_hz,
         "recognising referee gestures"
     );
-    Waiter::new()?.run(&[&frames], None, || -> anyhow::Result<_> {
+    let mut watching = service.watching();
+    Waiter::new()?.run(&[&frames, &decisions], None, || -> anyhow::Result<_> {
+        while let Some(d) = decisions.receive() {
+            service.decision(*d.payload());
+        }
+        if service.watching() != watching {
+            watching = service.watching();
+            match watching {
+                Some(why) => tracing::info!(why, "looking for the referee"),
+                None => tracing::info!("not looking for the referee: no signal expected"),
+            }
+        }
         let Some(sample) = service.newest(|| frames.receive()) else {
             return Ok(core::ops::ControlFlow::Continue(()));
         };
@@ -158,6 +196,7 @@ fn run(
                 tracing::warn!(seq = in_header.seq, error = %e, "camera frame dropped");
                 return Ok(core::ops::ControlFlow::Continue(()));
             }
+            FrameResult::NotLooked(_) => return Ok(core::ops::ControlFlow::Continue(())),
         };
         keypoints.publish(
             Header::derived_from(&in_header),
@@ -182,6 +221,8 @@ fn run(
     tracing::info!(
         processed = counts.processed,
         skipped = counts.skipped,
+        not_watching = counts.not_watching,
+        paced = counts.paced,
         bad = counts.unreadable,
         frames_lost = frames.lost(),
         events = events.published(),

@@ -2,10 +2,11 @@
 //! stream, capture time and pixels) and gives the keypoints to publish and, on the frame a
 //! gesture is confirmed, its event. `main.rs` only moves frames in and results out.
 
-use refsense_msgs::{CameraFrame, GestureEvent};
+use refsense_msgs::{CameraFrame, GameStateDecision, GestureEvent};
 
 use crate::frame::{FrameError, FrameView, RegionSpec, Roi, RoiProvider};
 use crate::pipeline::{Pose, PosePipeline};
+use crate::schedule::{Schedule, ScheduleConfig, Verdict};
 use crate::temporal::{TemporalConfig, TemporalFilter};
 
 /// One frame to a pose: [`PosePipeline`] in the service, a stand-in in tests.
@@ -39,14 +40,21 @@ pub enum FrameResult {
         /// Set on the frame at which a gesture reaches the rule's frame count.
         event: Option<GestureEvent>,
     },
+    /// The schedule passed over the frame (no signal expected now, or too soon after the last
+    /// one looked at): nothing computed, nothing published.
+    NotLooked(Verdict),
 }
 
-/// Frames processed, skipped for a newer one, and unreadable.
+/// Frames processed, skipped for a newer one, unreadable, and passed over by the schedule.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Counts {
     pub processed: u64,
     pub skipped: u64,
     pub unreadable: u64,
+    /// No referee signal expected ([`Verdict::NotWatching`]).
+    pub not_watching: u64,
+    /// Above the rate cap ([`Verdict::Paced`]).
+    pub paced: u64,
 }
 
 /// The referee-gesture service: region, pose, and the temporal rule over one camera stream.
@@ -55,6 +63,7 @@ pub struct PoseService<P> {
     poser: P,
     region: RegionSpec,
     rule: TemporalFilter,
+    schedule: Schedule,
     stream: Option<u32>,
     counts: Counts,
 }
@@ -65,9 +74,26 @@ impl<P: Poser> PoseService<P> {
             poser,
             region,
             rule: TemporalFilter::new(temporal),
+            schedule: Schedule::new(ScheduleConfig::default()),
             stream: None,
             counts: Counts::default(),
         }
+    }
+
+    /// Looks at frames only as `config` says ([`crate::schedule`]); by default every frame.
+    pub fn with_schedule(mut self, config: ScheduleConfig) -> PoseService<P> {
+        self.schedule = Schedule::new(config);
+        self
+    }
+
+    /// The team's newest decision, for the schedule.
+    pub fn decision(&mut self, decision: GameStateDecision) {
+        self.schedule.decision(decision);
+    }
+
+    /// Why frames are looked at now (`None`: they are not).
+    pub fn watching(&self) -> Option<&'static str> {
+        self.schedule.watching()
     }
 
     pub fn counts(&self) -> Counts {
@@ -87,9 +113,21 @@ impl<P: Poser> PoseService<P> {
         latest
     }
 
-    /// One camera frame: region, pose, and the rule (reset first if the stream changed).
-    /// An error is the model's (unrecoverable); an unreadable frame is a result.
+    /// One camera frame, if the schedule looks at it: region, pose, and the rule (reset first
+    /// if the stream changed). An error is the model's (unrecoverable); an unreadable frame is
+    /// a result.
     pub fn process(&mut self, id: FrameId, frame: &CameraFrame) -> anyhow::Result<FrameResult> {
+        match self.schedule.verdict(id.capture_ns) {
+            Verdict::Look => {}
+            v @ Verdict::NotWatching => {
+                self.counts.not_watching += 1;
+                return Ok(FrameResult::NotLooked(v));
+            }
+            v @ Verdict::Paced => {
+                self.counts.paced += 1;
+                return Ok(FrameResult::NotLooked(v));
+            }
+        }
         let view = match FrameView::from_camera(frame) {
             Ok(v) => v,
             Err(e) => {
@@ -177,7 +215,7 @@ mod tests {
                 };
                 match s.process_view(id, &view()).unwrap() {
                     FrameResult::Pose { event, .. } => event.is_some(),
-                    FrameResult::Unreadable(e) => panic!("{e}"),
+                    other => panic!("{other:?}"),
                 }
             })
             .collect()
@@ -229,6 +267,60 @@ mod tests {
         assert_eq!(s.counts().skipped, 2);
         assert_eq!(s.newest(|| None::<u32>), None);
         assert_eq!(s.counts().skipped, 2);
+    }
+
+    fn rgb_frame() -> Box<CameraFrame> {
+        let mut frame = Box::new(CameraFrame {
+            width: 8,
+            height: 4,
+            format: PixelFormat::Rgb24 as u32,
+            stride: 24,
+            bytes_used: 96,
+            _reserved: 0,
+            data: [0; refsense_msgs::FRAME_MAX_BYTES],
+        });
+        frame.data[..96].fill(128);
+        frame
+    }
+
+    #[test]
+    fn with_signals_watched_frames_wait_for_standby_and_a_gesture_still_counts_at_5_hz() {
+        use crate::schedule::Watch;
+        use refsense_msgs::{GameState, GameStateDecision};
+        let mut s = service(vec![Gesture::Ready; 12]).with_schedule(ScheduleConfig {
+            watch: Watch::Signals,
+            rate_hz: 5.0,
+        });
+        let frame = rgb_frame();
+        let at = |k: u64| FrameId {
+            stream_id: 1,
+            capture_ns: k * 1_000 * MS / 30,
+        };
+        s.decision(GameStateDecision {
+            state: GameState::Playing.code(),
+            ..GameStateDecision::default()
+        });
+        for k in 0..30 {
+            assert_eq!(
+                s.process(at(k), &frame).unwrap(),
+                FrameResult::NotLooked(Verdict::NotWatching)
+            );
+        }
+        assert_eq!(s.watching(), None);
+        s.decision(GameStateDecision {
+            state: GameState::Standby.code(),
+            ..GameStateDecision::default()
+        });
+        let mut event_at = None;
+        for k in 30..60 {
+            if let FrameResult::Pose { event: Some(_), .. } = s.process(at(k), &frame).unwrap() {
+                event_at.get_or_insert(k);
+            }
+        }
+        // Frames 30, 36, 42, 48 looked at (every sixth of 30 fps): the fourth confirms.
+        assert_eq!(event_at, Some(48));
+        let c = s.counts();
+        assert_eq!((c.processed, c.not_watching, c.paced), (5, 30, 25));
     }
 
     #[test]
