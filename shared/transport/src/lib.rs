@@ -292,7 +292,7 @@ impl Transport {
             publisher,
             notifier,
             seq: 0,
-            subscribers: core::cell::Cell::new(0),
+            subscribers: core::cell::RefCell::new(Vec::new()),
             service,
         })
     }

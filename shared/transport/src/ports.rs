@@ -1,7 +1,7 @@
 //! Typed ports: publishers that number and stamp samples written in place, subscribers that
 //! count lost samples, and the received-sample view.
 
-use core::cell::Cell;
+use core::cell::{Cell, RefCell};
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -17,8 +17,8 @@ pub struct Publisher<T: Topic> {
     pub(crate) publisher: iceoryx2::port::publisher::Publisher<ipc::Service, T, Header>,
     pub(crate) notifier: Notifier<ipc::Service>,
     pub(crate) seq: u64,
-    /// Subscribers the service had at the last [`Publisher::update_connections`].
-    pub(crate) subscribers: Cell<usize>,
+    /// The subscribers the service had at the last [`Publisher::update_connections`].
+    pub(crate) subscribers: RefCell<Vec<iceoryx2::identifiers::UniqueSubscriberId>>,
     pub(crate) service:
         iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, Header>,
 }
@@ -93,14 +93,22 @@ impl<T: Topic> Publisher<T> {
     /// Connects subscribers that came since the last send, hands them the topic's history
     /// (iceoryx2 does this only when the publisher acts) and wakes them, so they read it now:
     /// a publisher that sends rarely but promises late joiners its latest sample
-    /// (`team/decision`) calls this every cycle. Cheap when nobody came (one read of the
-    /// service's subscriber count); wakes only when the count grew.
+    /// (`team/decision`) calls this every cycle. Cheap when nobody came (one pass over the
+    /// service's few subscribers); wakes only when one of them is new. New by id, not by
+    /// count: a behaviour that restarts between two calls leaves the count as it was.
     pub fn update_connections(&self) {
         use iceoryx2::port::update_connections::UpdateConnections as _;
         use iceoryx2::service::port_factory::PortFactory as _;
-        let now = self.service.dynamic_config().number_of_subscribers();
-        let before = self.subscribers.replace(now);
-        if now <= before {
+        let mut known = self.subscribers.borrow_mut();
+        let before = known.len();
+        let mut now = Vec::with_capacity(before + 1);
+        self.service.dynamic_config().list_subscribers(|s| {
+            now.push(s.subscriber_id);
+            CallbackProgression::Continue
+        });
+        let came = now.iter().any(|id| !known.contains(id));
+        *known = now;
+        if !came {
             return;
         }
         if let Err(e) = self.publisher.update_connections() {
