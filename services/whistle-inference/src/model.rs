@@ -10,8 +10,8 @@
 //!
 //! Which one runs a batch is [`WhistleModel::engine_for`]: the direct runner wherever it is
 //! the faster, as measured (`benches/inference.rs`, `scripts/nao-check.sh --cost`): on CPUs
-//! without FMA (the NAO's Atom) always; with FMA (tract's AVX2/FMA kernels) for batches of 3+
-//! frames of a small model (the shipped one), tract for single frames and big models.
+//! without FMA (the NAO's Atom) always; with FMA tract (its AVX2/FMA kernels), the direct
+//! engine loaded and checked beside it.
 //! `REFSENSE_WHISTLE_ENGINE=tract|direct` forces one.
 //!
 //! The live path batches all channels of a frame in one call (N = channels).
@@ -54,15 +54,6 @@ pub const ENGINE_ENV: &str = "REFSENSE_WHISTLE_ENGINE";
 
 /// Largest difference to tract the direct engine may show on the check frames.
 pub const DIRECT_TOLERANCE: f32 = 1e-5;
-
-/// With FMA, the direct engine runs models up to this size (multiply-adds per frame); tract's
-/// FMA matrix kernels win above it (measured: the shipped 167 k model 1.37x faster direct, the
-/// previous 588 k model 0.93x, on an AVX2/FMA machine, 4-channel batches).
-pub const DIRECT_MAX_MACS_WITH_FMA: usize = 300_000;
-
-/// With FMA, the smallest batch the direct engine runs (its four lanes are one frame's worth
-/// of work each: a single frame wastes three).
-pub const DIRECT_MIN_BATCH_WITH_FMA: usize = 3;
 
 /// Whether this CPU has fused multiply-add (tract's fast x86 and arm64 kernels use it; the
 /// direct engine is built for the portable target and does not).
@@ -124,10 +115,13 @@ impl WhistleModel {
             "tract" => {}
             "auto" | "direct" => match m.checked_direct() {
                 Ok(d) => {
+                    // By measurement (2026-12-20, `benches/inference.rs`, one run): on an
+                    // AVX2/FMA machine tract's FMA kernels beat the direct engine's SSE
+                    // (shipped model, 4-channel batch: 0.067 vs 0.092 ms per frame; single
+                    // frames 0.137 vs 0.343 ms), so with FMA the direct engine only stands
+                    // by, checked; without FMA (the NAO) it runs everything.
                     m.direct_from_batch = if wanted == "direct" || !cpu_has_fma() {
                         1
-                    } else if d.macs_per_frame() <= DIRECT_MAX_MACS_WITH_FMA {
-                        DIRECT_MIN_BATCH_WITH_FMA
                     } else {
                         usize::MAX
                     };

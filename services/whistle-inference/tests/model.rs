@@ -194,20 +194,17 @@ fn models_that_break_the_io_contract_are_rejected_at_load() {
 /// the shipped model's channel batches on every CPU (on CPUs with FMA not for single frames).
 #[test]
 fn the_engine_for_a_batch_follows_the_rule() {
-    use whistle_inference::model::{DIRECT_MIN_BATCH_WITH_FMA, Engine, cpu_has_fma};
+    use whistle_inference::model::{Engine, cpu_has_fma};
     let onnx = common::models_dir().join("whistle-ckcnn-tiny.onnx");
     let m = WhistleModel::load(&onnx).unwrap();
-    assert_eq!(m.engine_for(4), Engine::Direct, "{}", m.engines());
-    let single = if cpu_has_fma() {
+    assert!(m.has_direct(), "the direct engine loads and agrees with tract");
+    // Without FMA (the NAO) the direct engine runs every batch; with FMA tract does.
+    let want = if cpu_has_fma() {
         Engine::Tract
     } else {
         Engine::Direct
     };
-    assert_eq!(m.engine_for(1), single, "{}", m.engines());
-    assert_eq!(
-        m.engine_for(DIRECT_MIN_BATCH_WITH_FMA),
-        Engine::Direct,
-        "{}",
-        m.engines()
-    );
+    for batch in [1, 2, 4, 8] {
+        assert_eq!(m.engine_for(batch), want, "batch {batch}: {}", m.engines());
+    }
 }
