@@ -218,6 +218,12 @@ args = ["run", "--config", "{team}"]
         }
     }
 
+    /// `team-comms run` on this fixture's team config, returned once it waits for input.
+    pub fn start_team_comms(&self) -> Proc {
+        let config = self.team_config.to_str().expect("UTF-8 path");
+        Proc::start_ready("team-comms", &["run", "--config", config], None)
+    }
+
     pub fn start_supervisor(&self) -> Proc {
         Proc::start(
             "supervisor",

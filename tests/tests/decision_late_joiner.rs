@@ -10,7 +10,7 @@ use std::time::Duration;
 use refsense_msgs::{GameState, GameStateDecision};
 use refsense_spl::State;
 use refsense_tests::pipeline::{Fixture, GameController, Options};
-use refsense_tests::{Proc, isolate, wait_for};
+use refsense_tests::{isolate, wait_for};
 use refsense_transport::Transport;
 
 #[test]
@@ -18,8 +18,7 @@ fn a_subscriber_joining_after_the_last_change_gets_the_decision_within_a_cycle()
     let _prefix = isolate("decision-late-joiner");
     let f = Fixture::new(&Options::default());
     let _gc = GameController::start(&f, State::Set);
-    let team = f.team_config.to_str().unwrap();
-    let _team_comms = Proc::start_ready("team-comms", &["run", "--config", team], None);
+    let _team_comms = f.start_team_comms();
 
     // The first subscriber sees team-comms' one and only publication: SET.
     let first = Transport::new("test-first-behaviour").unwrap();

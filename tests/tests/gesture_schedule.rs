@@ -33,8 +33,7 @@ fn pose_inference_looks_only_while_the_referee_may_signal_and_at_its_rate() {
     let _prefix = isolate("gesture-schedule");
     let f = Fixture::new(&Options::default());
     let gc = GameController::start(&f, State::Playing);
-    let team = f.team_config.to_str().unwrap();
-    let _team_comms = Proc::start_ready("team-comms", &["run", "--config", team], None);
+    let _team_comms = f.start_team_comms();
     let transport = Transport::new("test-gesture-schedule").unwrap();
     let keypoints = transport.subscriber::<KeypointSet>().unwrap();
     let models = models_dir();

@@ -197,7 +197,10 @@ fn the_engine_for_a_batch_follows_the_rule() {
     use whistle_inference::model::{Engine, cpu_has_fma};
     let onnx = common::models_dir().join("whistle-ckcnn-tiny.onnx");
     let m = WhistleModel::load(&onnx).unwrap();
-    assert!(m.has_direct(), "the direct engine loads and agrees with tract");
+    assert!(
+        m.has_direct(),
+        "the direct engine loads and agrees with tract"
+    );
     // Without FMA (the NAO) the direct engine runs every batch; with FMA tract does.
     let want = if cpu_has_fma() {
         Engine::Tract
