@@ -93,6 +93,16 @@ if [ ${#missing[@]} -gt 0 ]; then
   echo "install: not built for the NAO: ${missing[*]} (in $BUILD): run scripts/nao-build.sh" >&2
   [ "$DRY" = 1 ] || exit 1
 fi
+# The client library the team's robot software links (shared/client), with its header.
+LIB="$BUILD/librefsense_client.so"
+if [ -f "$LIB" ]; then
+  mkdir -p "$STAGE/lib" "$STAGE/include"
+  cp "$LIB" "$STAGE/lib/"
+  [ "$STRIP" = 0 ] || strip --strip-debug "$STAGE/lib/librefsense_client.so"
+  cp "$ROOT/shared/client/include/refsense_client.h" "$STAGE/include/"
+else
+  echo "install: $LIB not built: no client library for the robot (scripts/nao-build.sh builds it)" >&2
+fi
 for m in "${MODELS[@]}"; do
   mkdir -p "$STAGE/$(dirname "$m")"
   cp "$ROOT/$m" "$STAGE/$m"
@@ -126,7 +136,7 @@ fi
 UNIT_DIR='~/.config/systemd/user'
 REMOTE_SETUP="mkdir -p $PREFIX $UNIT_DIR"
 if [ "$TAR" = 1 ]; then
-  COPY=(sh -c "tar -C $STAGE -czf - . | ${SSH[*]} $HOST \"rm -rf $PREFIX/bin $PREFIX/models $PREFIX/deploy && tar -C $PREFIX -xzf -\"")
+  COPY=(sh -c "tar -C $STAGE -czf - . | ${SSH[*]} $HOST \"rm -rf $PREFIX/bin $PREFIX/lib $PREFIX/include $PREFIX/models $PREFIX/deploy && tar -C $PREFIX -xzf -\"")
 else
   COPY=(rsync -az --delete --info=stats1 -e "${SSH[*]}" "$STAGE/" "$HOST:$PREFIX/")
 fi

@@ -93,7 +93,9 @@ export RUSTFLAGS="-C target-cpu=silvermont"
 echo "nao-build: cargo zigbuild --release --target $TRIPLE.$GLIBC (zig $(zig version)), into $CARGO_TARGET_DIR" >&2
 cargo zigbuild --release --locked --target "$TRIPLE.$GLIBC" --workspace --bins \
   --features capture/v4l2
-echo "nao-build: binaries in $CARGO_TARGET_DIR/$TRIPLE/release" >&2
+# The client library the team's robot software links (shared/client): .so and .a.
+cargo zigbuild --release --locked --target "$TRIPLE.$GLIBC" -p refsense-client --lib
+echo "nao-build: binaries and librefsense_client.{so,a} in $CARGO_TARGET_DIR/$TRIPLE/release" >&2
 
 if [ "${NAO_SKIP_CHECK:-0}" != 1 ]; then
   scripts/nao-check.sh --glibc-only

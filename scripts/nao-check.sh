@@ -30,23 +30,25 @@ GLIBC_MAX="${NAO_GLIBC_MAX:-2.27}"
 QCPU="${NAO_QEMU_CPU:-Westmere,+movbe,+rdrand}"
 WORK="${NAO_CHECK_DIR:-$HOME/.cache/refsense-nao/check}"
 BINS=(supervisor capture audio-feature whistle-inference pose-inference team-comms)
+# What goes to the robot: the binaries and the client library (shared/client).
+ELF=("${BINS[@]}" librefsense_client.so)
 mkdir -p "$WORK"
 
-for b in "${BINS[@]}"; do
+for b in "${ELF[@]}"; do
   [ -x "$B/$b" ] || { echo "nao-check: $B/$b missing: run scripts/nao-build.sh" >&2; exit 1; }
 done
 
 # --- 1. symbol versions, libraries, where AVX code is -------------------------------------------
 echo "== glibc / ALSA symbol versions (objdump -T), libraries (readelf -d), NAO limit GLIBC_$GLIBC_MAX"
-printf '%-18s %8s  %-11s %-13s %s\n' binary MiB "max GLIBC" "max ALSA" "NEEDED"
+printf '%-22s %8s  %-11s %-13s %s\n' binary MiB "max GLIBC" "max ALSA" "NEEDED"
 fail=0
-for b in "${BINS[@]}"; do
+for b in "${ELF[@]}"; do
   f="$B/$b"
   glibc=$(objdump -T "$f" | grep -o 'GLIBC_[0-9][0-9.]*' | sed 's/GLIBC_//' | sort -uV | tail -1)
   alsa=$(objdump -T "$f" | { grep -o 'ALSA_[0-9][0-9a-z.]*' || true; } | sed 's/ALSA_//' | sort -uV | tail -1)
   needed=$(readelf -d "$f" | awk '/NEEDED/ { gsub(/[][]/, "", $5); printf "%s ", $5 }')
   size=$(awk -v s="$(stat -c %s "$f")" 'BEGIN { printf "%.1f", s / 1048576 }')
-  printf '%-18s %8s  %-11s %-13s %s\n' "$b" "$size" "$glibc" "${alsa:--}" "$needed"
+  printf '%-22s %8s  %-11s %-13s %s\n' "$b" "$size" "$glibc" "${alsa:--}" "$needed"
   if [ "$(printf '%s\n%s\n' "$glibc" "$GLIBC_MAX" | sort -V | tail -1)" != "$GLIBC_MAX" ]; then
     echo "nao-check: $b needs GLIBC_$glibc > $GLIBC_MAX" >&2
     fail=1
@@ -103,6 +105,20 @@ set -e
 echo "one AVX instruction: exit $trap_rc under -cpu $QCPU (132 = SIGILL), exit $max_rc under -cpu max"
 [ "$trap_rc" = 132 ] || { echo "nao-check: qemu did not trap AVX" >&2; exit 1; }
 "${QEMU[@]}" /bin/true 2>&1 | grep -i warning || true
+
+# The client library on that CPU: a C program built for glibc 2.17 against its header and .so.
+cat >"$WORK/abi.c" <<'EOF'
+#include <stdio.h>
+#include "refsense_client.h"
+int main(void) {
+  uint32_t v = refsense_client_abi_version();
+  printf("librefsense_client.so: ABI %u (header %u)\n", v, REFSENSE_CLIENT_ABI_VERSION);
+  return v == REFSENSE_CLIENT_ABI_VERSION ? 0 : 1;
+}
+EOF
+"$ZIG_DIR/zig" cc -target x86_64-linux-gnu.2.17 -O1 -Wall -Werror -I shared/client/include \
+  -o "$WORK/abi" "$WORK/abi.c" -L"$B" -lrefsense_client
+LD_LIBRARY_PATH="$B" "${QEMU[@]}" "$WORK/abi" || { echo "nao-check: the client library failed under qemu" >&2; exit 1; }
 
 NATIVE_BIN="$B"
 EMU_BIN="$B"

@@ -59,7 +59,9 @@ export PKG_CONFIG_PATH=""
 
 echo "robot-build: $(${RUSTC:-rustc} -V), cargo build --release --target $TRIPLE into $CARGO_TARGET_DIR" >&2
 cargo build --release --locked --target "$TRIPLE" --workspace --bins
-echo "robot-build: binaries in $CARGO_TARGET_DIR/$TRIPLE/release" >&2
+# The client library the team's robot software links (shared/client): .so and .a.
+cargo build --release --locked --target "$TRIPLE" -p refsense-client --lib
+echo "robot-build: binaries and librefsense_client.{so,a} in $CARGO_TARGET_DIR/$TRIPLE/release" >&2
 file "$CARGO_TARGET_DIR/$TRIPLE/release/whistle-inference" >&2 || true
 
 if [ "${ROBOT_SKIP_CHECK:-0}" != 1 ]; then
