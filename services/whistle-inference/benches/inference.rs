@@ -133,10 +133,10 @@ fn bench(c: &mut Criterion) {
             })
         });
         let mut out = Vec::new();
-        g.bench_function(format!("{name}/batch4_(4 frames)"), |b| {
+        g.bench_function(format!("{name}/direct/batch4_(4 frames)"), |b| {
             b.iter(|| {
                 i = (i + 4) % (frames.len() - 4);
-                m.infer(&frames[i..i + 4], &mut out).unwrap();
+                m.infer_direct(&frames[i..i + 4], &mut out).unwrap();
                 out[0]
             })
         });

@@ -424,21 +424,15 @@ impl Builder {
                 });
                 out
             }
-            "Relu" => {
+            op @ ("Relu" | "Exp" | "Sigmoid" | "Tanh") => {
                 let x = self.value(input(0))?;
-                self.unary(&x, Unary::Relu)
-            }
-            "Exp" => {
-                let x = self.value(input(0))?;
-                self.unary(&x, Unary::Exp)
-            }
-            "Sigmoid" => {
-                let x = self.value(input(0))?;
-                self.unary(&x, Unary::Sigmoid)
-            }
-            "Tanh" => {
-                let x = self.value(input(0))?;
-                self.unary(&x, Unary::Tanh)
+                let op = match op {
+                    "Relu" => Unary::Relu,
+                    "Exp" => Unary::Exp,
+                    "Sigmoid" => Unary::Sigmoid,
+                    _ => Unary::Tanh,
+                };
+                self.unary(&x, op)
             }
             "Clip" => {
                 let x = self.value(input(0))?;
@@ -805,14 +799,8 @@ fn run_step(step: &Step, bufs: &mut [Vec<V>]) {
             let (x, y) = pair(bufs, src, dst);
             unary(op, x, y);
         }
-        #[cfg(target_arch = "x86_64")]
-        Step::Add { a, b, dst } => binary(bufs, a, b, dst, sse::add),
-        #[cfg(target_arch = "x86_64")]
-        Step::Sub { a, b, dst } => binary(bufs, a, b, dst, sse::sub),
-        #[cfg(not(target_arch = "x86_64"))]
-        Step::Add { a, b, dst } => binary(bufs, a, b, dst, |p, q| lanes2(p, q, |p, q| p + q)),
-        #[cfg(not(target_arch = "x86_64"))]
-        Step::Sub { a, b, dst } => binary(bufs, a, b, dst, |p, q| lanes2(p, q, |p, q| p - q)),
+        Step::Add { a, b, dst } => binary(bufs, a, b, dst, add),
+        Step::Sub { a, b, dst } => binary(bufs, a, b, dst, sub),
         Step::ReduceMaxLast {
             src,
             dst,
@@ -861,10 +849,22 @@ fn binary(bufs: &mut [Vec<V>], a: usize, b: usize, dst: usize, f: impl Fn(V, V) 
     bufs[dst] = out;
 }
 
-#[cfg(not(target_arch = "x86_64"))]
+/// `p + q`, lane by lane (SSE on x86-64).
 #[inline(always)]
-fn lanes2(p: V, q: V, f: impl Fn(f32, f32) -> f32) -> V {
-    V(core::array::from_fn(|l| f(p[l], q[l])))
+fn add(p: V, q: V) -> V {
+    #[cfg(target_arch = "x86_64")]
+    return sse::add(p, q);
+    #[cfg(not(target_arch = "x86_64"))]
+    return V(core::array::from_fn(|l| p[l] + q[l]));
+}
+
+/// `p - q`, lane by lane (SSE on x86-64).
+#[inline(always)]
+fn sub(p: V, q: V) -> V {
+    #[cfg(target_arch = "x86_64")]
+    return sse::sub(p, q);
+    #[cfg(not(target_arch = "x86_64"))]
+    return V(core::array::from_fn(|l| p[l] - q[l]));
 }
 
 /// The elementwise steps in SSE (baseline on x86-64): the same operations in the same order as

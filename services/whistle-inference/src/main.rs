@@ -101,7 +101,7 @@ impl DetectorArgs {
         let model = WhistleModel::load(&path)?;
         tracing::info!(
             model = %path.display(),
-            engine = model.engines(),
+            engine = model.engine().name(),
             settings = %source,
             config = ?c,
             "model loaded"

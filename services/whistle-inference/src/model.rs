@@ -8,7 +8,7 @@
 //! - tract, one optimised plan per batch size built on first use (tract runs fixed shapes
 //!   fastest).
 //!
-//! Which one runs a batch is [`WhistleModel::engine_for`]: the direct runner wherever it is
+//! Which one runs is [`WhistleModel::engine`]: the direct runner wherever it is
 //! the faster, as measured (`benches/inference.rs`, `scripts/nao-check.sh --cost`): on CPUs
 //! without FMA (the NAO's Atom) always; with FMA tract (its AVX2/FMA kernels), the direct
 //! engine loaded and checked beside it.
@@ -71,8 +71,8 @@ pub fn cpu_has_fma() -> bool {
 pub struct WhistleModel {
     path: PathBuf,
     direct: Option<crate::direct::DirectModel>,
-    /// Batches of at least this size go to `direct` (0: none).
-    direct_from_batch: usize,
+    /// Whether `direct` (when loaded) runs the model, or only stands by beside tract.
+    direct_runs: bool,
     /// Typed model with the symbolic batch axis `N`.
     typed: TypedModel,
     batch: Symbol,
@@ -103,7 +103,7 @@ impl WhistleModel {
         let mut m = WhistleModel {
             path,
             direct: None,
-            direct_from_batch: 0,
+            direct_runs: false,
             typed,
             batch: n,
             plans: vec![None; MAX_BATCH + 1],
@@ -120,11 +120,7 @@ impl WhistleModel {
                     // (shipped model, 4-channel batch: 0.067 vs 0.092 ms per frame; single
                     // frames 0.137 vs 0.343 ms), so with FMA the direct engine only stands
                     // by, checked; without FMA (the NAO) it runs everything.
-                    m.direct_from_batch = if wanted == "direct" || !cpu_has_fma() {
-                        1
-                    } else {
-                        usize::MAX
-                    };
+                    m.direct_runs = wanted == "direct" || !cpu_has_fma();
                     m.direct = Some(d);
                 }
                 Err(e) if wanted == "direct" => return Err(e),
@@ -163,9 +159,9 @@ impl WhistleModel {
         Ok(d)
     }
 
-    /// The engine [`WhistleModel::infer`] uses for a batch of `batch` frames.
-    pub fn engine_for(&self, batch: usize) -> Engine {
-        if self.direct.is_some() && batch >= self.direct_from_batch {
+    /// The engine [`WhistleModel::infer`] uses (for every batch size).
+    pub fn engine(&self) -> Engine {
+        if self.direct.is_some() && self.direct_runs {
             Engine::Direct
         } else {
             Engine::Tract
@@ -175,15 +171,6 @@ impl WhistleModel {
     /// Whether the direct engine is loaded (it runs the graph and agreed with tract).
     pub fn has_direct(&self) -> bool {
         self.direct.is_some()
-    }
-
-    /// Which engines run which batches, for the log.
-    pub fn engines(&self) -> String {
-        match (self.has_direct(), self.direct_from_batch) {
-            (false, _) | (true, usize::MAX) => "tract".into(),
-            (true, 0 | 1) => "direct".into(),
-            (true, n) => format!("direct (batches of {n}+ frames), tract (fewer)"),
-        }
     }
 
     /// [`WhistleModel::infer`] with the direct engine whatever the batch (tests, benches).
@@ -227,7 +214,7 @@ impl WhistleModel {
 
     /// Whistle probability of every frame.
     pub fn infer(&mut self, frames: &[[f32; BINS]], out: &mut Vec<f32>) -> anyhow::Result<()> {
-        match self.engine_for(frames.len()) {
+        match self.engine() {
             Engine::Direct => self.infer_direct(frames, out),
             Engine::Tract => self.infer_tract(frames, out),
         }

@@ -193,7 +193,7 @@ fn models_that_break_the_io_contract_are_rejected_at_load() {
 /// Which engine runs which batch: forced by `REFSENSE_WHISTLE_ENGINE`, else the direct one for
 /// the shipped model's channel batches on every CPU (on CPUs with FMA not for single frames).
 #[test]
-fn the_engine_for_a_batch_follows_the_rule() {
+fn the_engine_follows_the_rule() {
     use whistle_inference::model::{Engine, cpu_has_fma};
     let onnx = common::models_dir().join("whistle-ckcnn-tiny.onnx");
     let m = WhistleModel::load(&onnx).unwrap();
@@ -207,7 +207,5 @@ fn the_engine_for_a_batch_follows_the_rule() {
     } else {
         Engine::Direct
     };
-    for batch in [1, 2, 4, 8] {
-        assert_eq!(m.engine_for(batch), want, "batch {batch}: {}", m.engines());
-    }
+    assert_eq!(m.engine(), want);
 }
