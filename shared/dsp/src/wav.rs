@@ -14,6 +14,27 @@ pub enum Format {
     Float32,
 }
 
+impl Format {
+    /// Bytes of one sample stored without padding.
+    fn width(self) -> usize {
+        match self {
+            Format::Int16 => 2,
+            Format::Int24 => 3,
+            Format::Int32 | Format::Float32 => 4,
+        }
+    }
+
+    /// What an integer sample is divided by to land in [-1, 1] (1 for float samples).
+    fn full_scale(self) -> f32 {
+        match self {
+            Format::Int16 => 32_768.0,
+            Format::Int24 => 8_388_608.0,
+            Format::Int32 => 2_147_483_648.0,
+            Format::Float32 => 1.0,
+        }
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum WavError {
     #[error("{path}: file not found")]
@@ -124,12 +145,8 @@ impl WavStream {
         // in blocks from there; hound's per-sample decoder costs ~70 instructions a sample
         // (150 k per 4-channel whistle frame, more than the STFT). Any other layout stays
         // with hound.
-        let packed = matches!(
-            (format, block_align(&path).map(|b| b / spec.channels)),
-            (Format::Int16, Some(2))
-                | (Format::Int24, Some(3))
-                | (Format::Int32 | Format::Float32, Some(4))
-        );
+        let packed =
+            block_align(&path).is_some_and(|b| usize::from(b / spec.channels) == format.width());
         let reader = if packed {
             Reader::Packed {
                 data: reader.into_inner(),
@@ -189,19 +206,10 @@ impl WavStream {
                 read_packed(data, bytes, self.format, wanted, &mut got, out)
             }
             Reader::Hound(reader) => {
-                let r = reader;
-                let ch = self.channels;
+                let (r, ch, scale) = (reader, self.channels, self.format.full_scale());
                 match self.format {
                     Format::Float32 => fill(r, ch, wanted, &mut got, out, |s: f32| s),
-                    Format::Int16 => {
-                        fill(r, ch, wanted, &mut got, out, |s: i32| s as f32 / 32_768.0)
-                    }
-                    Format::Int24 => fill(r, ch, wanted, &mut got, out, |s: i32| {
-                        s as f32 / 8_388_608.0
-                    }),
-                    Format::Int32 => fill(r, ch, wanted, &mut got, out, |s: i32| {
-                        s as f32 / 2_147_483_648.0
-                    }),
+                    _ => fill(r, ch, wanted, &mut got, out, |s: i32| s as f32 / scale),
                 }
                 .map_err(|e| e.to_string())
             }
@@ -274,31 +282,23 @@ fn read_packed(
     got: &mut usize,
     out: &mut [Vec<f32>],
 ) -> Result<(), String> {
-    let width = match format {
-        Format::Int16 => 2,
-        Format::Int24 => 3,
-        Format::Int32 | Format::Float32 => 4,
-    };
-    bytes.resize(wanted * width, 0);
-    let mut filled = 0;
-    while filled < bytes.len() {
-        match data.read(&mut bytes[filled..]) {
-            Ok(0) => break,
-            Ok(n) => filled += n,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e.to_string()),
-        }
-    }
+    let width = format.width();
+    bytes.clear();
+    let filled = data
+        .take((wanted * width) as u64)
+        .read_to_end(bytes)
+        .map_err(|e| e.to_string())?;
     let samples = filled / width;
     let channels = out.len();
     for c in out.iter_mut() {
         c.reserve(samples / channels + 1);
     }
+    let scale = format.full_scale();
     let decode = |b: &[u8]| -> f32 {
         match format {
-            Format::Int16 => f32::from(i16::from_le_bytes([b[0], b[1]])) / 32_768.0,
-            Format::Int24 => (i32::from_le_bytes([0, b[0], b[1], b[2]]) >> 8) as f32 / 8_388_608.0,
-            Format::Int32 => i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32 / 2_147_483_648.0,
+            Format::Int16 => f32::from(i16::from_le_bytes([b[0], b[1]])) / scale,
+            Format::Int24 => (i32::from_le_bytes([0, b[0], b[1], b[2]]) >> 8) as f32 / scale,
+            Format::Int32 => i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32 / scale,
             Format::Float32 => f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
         }
     };
