@@ -11,7 +11,7 @@
 //! either way; the 4-frame rule needs the frames closer together than its maximum gap, which
 //! [`ScheduleConfig::check`] enforces.
 
-use refsense_msgs::{GameState, GameStateDecision};
+use refsense_msgs::{GameState, GameStateDecision, KICKING_TEAM_UNKNOWN};
 
 /// Which frames are worth a pose.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -35,9 +35,6 @@ impl std::str::FromStr for Watch {
         }
     }
 }
-
-/// `kickingTeam` when the GameController hides it.
-pub const KICKING_TEAM_HIDDEN: u8 = 255;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScheduleConfig {
@@ -130,7 +127,7 @@ impl Schedule {
         };
         if d.state == GameState::Standby.code() {
             Some("STANDBY: the ready signal")
-        } else if d.set_play != 0 && d.kicking_team == KICKING_TEAM_HIDDEN {
+        } else if d.set_play != 0 && d.kicking_team == KICKING_TEAM_UNKNOWN {
             Some("a set play with the kicking team hidden")
         } else {
             None
@@ -184,7 +181,13 @@ mod tests {
         let mut s = signals(0.0);
         assert!(s.watching().is_some(), "before any decision");
         for &state in GameState::ALL {
-            for (set_play, team) in [(0, 5), (0, KICKING_TEAM_HIDDEN), (4, 5), (4, 255), (7, 255)] {
+            for (set_play, team) in [
+                (0, 5),
+                (0, KICKING_TEAM_UNKNOWN),
+                (4, 5),
+                (4, 255),
+                (7, 255),
+            ] {
                 s.decision(decision(state, set_play, team));
                 let want = state == GameState::Standby || (set_play != 0 && team == 255);
                 assert_eq!(

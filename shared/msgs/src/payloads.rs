@@ -438,6 +438,10 @@ crate::code_enum!(
     }
 );
 
+/// [`GameStateDecision::kicking_team`] when no team kicks or the GameController hides it (the
+/// control packet's own value, `refsense_spl::KICKING_TEAM_NONE`, is this one).
+pub const KICKING_TEAM_UNKNOWN: u8 = 255;
+
 /// The state the robot's behaviour should act on.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -455,7 +459,7 @@ pub struct GameStateDecision {
     /// Set play, refsense's code (`refsense_spl::SetPlay::code`: the SPL v18 codes 0-5, and
     /// 6 direct free kick, 7 indirect free kick, 8 throw-in for the HSL's), 0 = none.
     pub set_play: u8,
-    /// Team number that kicks, 255 = unknown/hidden.
+    /// Team number that kicks, [`KICKING_TEAM_UNKNOWN`] = unknown/hidden.
     pub kicking_team: u8,
     /// [`DecisionSource`] code.
     pub source: u8,

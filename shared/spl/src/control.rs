@@ -15,7 +15,8 @@ pub const CONTROL_VERSION: u8 = 18;
 /// The SPL 2025 size (`League::Spl2025.control_packet_size()`).
 pub const CONTROL_PACKET_SIZE: usize = 118;
 /// `kickingTeam` when no team kicks or the GameController hides it (free kicks, Champions Cup).
-pub const KICKING_TEAM_NONE: u8 = 255;
+/// team-comms copies it into the decision, whose "unknown" is the same value.
+pub const KICKING_TEAM_NONE: u8 = refsense_msgs::KICKING_TEAM_UNKNOWN;
 
 /// Where the two teams start, how long a team and a robot entry are.
 #[derive(Debug, Clone, Copy)]
