@@ -108,10 +108,6 @@ impl Schedule {
         }
     }
 
-    pub fn config(&self) -> ScheduleConfig {
-        self.config
-    }
-
     /// The team's newest decision.
     pub fn decision(&mut self, decision: GameStateDecision) {
         self.decision = Some(decision);

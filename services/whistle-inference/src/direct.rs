@@ -994,9 +994,9 @@ fn unary_lanes(op: Unary, x: &[V], y: &mut [V]) {
         Unary::Clip(lo, hi) => each!(|v| v.max(lo).min(hi)),
         Unary::AddScalar(c) => each!(|v| v + c),
         Unary::ScalarMinus(c) => each!(|v| c - v),
-        // Branch-free, as the ONNX graph spells it (`relu(x) + exp(min(x, 0)) - 1`): the lanes
-        // stay in one vector (a per-lane branch made this ~36 instructions a vector). Equal to
-        // the branching form: `exp(0)` is exactly 1, so a positive lane adds exactly 0.
+        // Branch-free, as the ONNX graph spells it (`relu(x) + exp(min(x, 0)) - 1`), so the
+        // lanes stay in one vector. Equal to the branching definition: `exp(0)` is exactly 1,
+        // so a positive lane adds exactly 0.
         Unary::Elu => each!(|v| v.max(0.0) + (exp(v.min(0.0)) - 1.0)),
     }
 }
