@@ -671,7 +671,10 @@ mod tests {
         }
         assert_eq!(refsense_msgs::WhistleEvent::ONSET, REFSENSE_WHISTLE_ONSET);
         assert_eq!(refsense_msgs::WhistleEvent::WHOLE, REFSENSE_WHISTLE_WHOLE);
-        assert_eq!(refsense_msgs::KICKING_TEAM_UNKNOWN, REFSENSE_KICKING_TEAM_NONE);
+        assert_eq!(
+            refsense_msgs::KICKING_TEAM_UNKNOWN,
+            REFSENSE_KICKING_TEAM_NONE
+        );
     }
 
     #[test]
