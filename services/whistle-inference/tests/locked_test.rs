@@ -102,3 +102,32 @@ fn models_reach_their_reported_locked_test_clip_metrics() {
     }
     assert!(checked >= 1);
 }
+
+/// Either engine gives the same evaluation, byte for byte, on the locked test and val clips
+/// (the claim of `services/whistle-inference/README.md`, "Two engines"): the direct engine the
+/// NAO runs decides as tract does.
+#[test]
+fn eval_prints_the_same_json_with_either_engine() {
+    let data = workspace().join("../shared/data/whistle/runswift2015-robot-triggered");
+    if !data.is_dir() {
+        eprintln!("SKIPPED: ../shared absent ({} not found)", data.display());
+        return;
+    }
+    for subset in ["test", "val"] {
+        let run = |engine: &str| {
+            let out = std::process::Command::new(env!("CARGO_BIN_EXE_whistle-inference"))
+                .args(["eval", "--subset", subset])
+                .env("REFSENSE_WHISTLE_ENGINE", engine)
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "eval --subset {subset} with {engine}: {out:?}"
+            );
+            String::from_utf8(out.stdout).unwrap()
+        };
+        let (direct, tract) = (run("direct"), run("tract"));
+        assert!(direct.contains("\"clips\""), "{direct}");
+        assert_eq!(direct, tract, "eval --subset {subset}: direct vs tract");
+    }
+}
