@@ -18,7 +18,7 @@ use refsense_transport::{Transport, Waiter, Wakeable};
 use serde::Serialize;
 
 use crate::format::{self, PROFILE};
-use crate::ports;
+use crate::ports::{self, AnySubscriber};
 use crate::views::{self, Converter, View};
 
 #[derive(Debug)]
@@ -49,20 +49,26 @@ fn mcap_err(path: &Path) -> impl Fn(mcap::McapError) -> anyhow::Error + '_ {
     move |e| anyhow::anyhow!("writing MCAP {}: {e}", path.display())
 }
 
-pub fn record(opts: &RecordOptions) -> anyhow::Result<RecordSummary> {
+type McapWriter = mcap::Writer<std::io::BufWriter<std::fs::File>>;
+
+fn open_writer(opts: &RecordOptions) -> anyhow::Result<McapWriter> {
     let path = &opts.out;
     let file =
         std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let write_options = mcap::WriteOptions::new()
         .profile(PROFILE)
         .compression(opts.compress.then_some(mcap::Compression::Lz4));
-    let mut writer = mcap::Writer::with_options(std::io::BufWriter::new(file), write_options)
-        .map_err(mcap_err(path))?;
+    mcap::Writer::with_options(std::io::BufWriter::new(file), write_options).map_err(mcap_err(path))
+}
 
-    let transport = Transport::new("observe-record")?;
-    let subs = ports::subscribe(&transport, &opts.topics)?;
+/// One MCAP channel per subscribed topic, carrying its raw samples; ids in `subs`' order.
+fn raw_channels(
+    writer: &mut McapWriter,
+    subs: &[Box<dyn AnySubscriber>],
+    path: &Path,
+) -> anyhow::Result<Vec<u16>> {
     let mut channels = Vec::new();
-    for s in &subs {
+    for s in subs {
         let info = s.info();
         let (name, data) = format::schema(info);
         let schema = writer
@@ -78,14 +84,17 @@ pub fn record(opts: &RecordOptions) -> anyhow::Result<RecordSummary> {
             .map_err(mcap_err(path))?;
         channels.push(channel);
     }
-    let view_list = if opts.views {
-        views::views_of(&opts.topics)
-    } else {
-        Vec::new()
-    };
-    // Per recorded view: its MCAP channel id and message count.
-    let mut view_channels: BTreeMap<View, (u16, u64)> = BTreeMap::new();
-    for v in &view_list {
+    Ok(channels)
+}
+
+/// Per recorded view: its MCAP channel id and message count (0).
+fn view_channels(
+    writer: &mut McapWriter,
+    views: &[View],
+    path: &Path,
+) -> anyhow::Result<BTreeMap<View, (u16, u64)>> {
+    let mut channels = BTreeMap::new();
+    for v in views {
         let schema = v.schema();
         let schema_id = writer
             .add_schema(&schema.name, &schema.encoding, &schema.data)
@@ -98,13 +107,22 @@ pub fn record(opts: &RecordOptions) -> anyhow::Result<RecordSummary> {
                 &v.channel_metadata(),
             )
             .map_err(mcap_err(path))?;
-        view_channels.insert(*v, (channel, 0));
+        channels.insert(*v, (channel, 0));
     }
-    let mut converter = Converter::new();
+    Ok(channels)
+}
+
+/// The recording's metadata record: clocks, start times, prefix, topics and views.
+fn write_start_metadata(
+    writer: &mut McapWriter,
+    opts: &RecordOptions,
+    views: &[View],
+) -> anyhow::Result<()> {
     let started_ns = refsense_msgs::monotonic_ns();
     let unix_ns = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos());
+    let view_names: Vec<&str> = views.iter().map(|v| v.topic()).collect();
     writer
         .write_metadata(&mcap::records::Metadata {
             name: "refsense".into(),
@@ -119,18 +137,27 @@ pub fn record(opts: &RecordOptions) -> anyhow::Result<RecordSummary> {
                 ("started_unix_ns".into(), unix_ns.to_string()),
                 ("iceoryx_prefix".into(), crate::procs::own_prefix()),
                 ("topics".into(), opts.topics.join(",")),
-                (
-                    "views".into(),
-                    view_list
-                        .iter()
-                        .map(|v| v.topic())
-                        .collect::<Vec<_>>()
-                        .join(","),
-                ),
+                ("views".into(), view_names.join(",")),
             ]),
         })
-        .map_err(mcap_err(path))?;
-    writer.flush().map_err(mcap_err(path))?;
+        .map_err(mcap_err(&opts.out))?;
+    writer.flush().map_err(mcap_err(&opts.out))
+}
+
+pub fn record(opts: &RecordOptions) -> anyhow::Result<RecordSummary> {
+    let path = &opts.out;
+    let mut writer = open_writer(opts)?;
+    let transport = Transport::new("observe-record")?;
+    let subs = ports::subscribe(&transport, &opts.topics)?;
+    let channels = raw_channels(&mut writer, &subs, path)?;
+    let view_list = if opts.views {
+        views::views_of(&opts.topics)
+    } else {
+        Vec::new()
+    };
+    let mut view_channels = view_channels(&mut writer, &view_list, path)?;
+    let mut converter = Converter::new();
+    write_start_metadata(&mut writer, opts, &view_list)?;
 
     println!(
         "{}",

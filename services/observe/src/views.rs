@@ -313,6 +313,15 @@ fn u32_at(bytes: &[u8], offset: usize) -> u32 {
     u32::from_le_bytes(bytes[offset..offset + 4].try_into().expect("4 bytes"))
 }
 
+/// One sample being converted: its header, its payload, which views are wanted, and where
+/// their messages go.
+struct Sample<'a>(
+    &'a Header,
+    &'a [u8],
+    &'a dyn Fn(View) -> bool,
+    &'a mut dyn FnMut(View, &[u8]),
+);
+
 impl Converter {
     pub fn new() -> Converter {
         Converter {
@@ -340,13 +349,14 @@ impl Converter {
         wanted: &dyn Fn(View) -> bool,
         out: &mut dyn FnMut(View, &[u8]),
     ) {
+        let sample = Sample(header, payload, wanted, out);
         let result = match topic {
-            t if t == CameraFrame::SERVICE => self.camera(header, payload, wanted, out),
-            t if t == KeypointSet::SERVICE => self.keypoints(header, payload, wanted, out),
-            t if t == Spectrum::SERVICE => self.spectrum(header, payload, wanted, out),
-            t if t == WhistleEvent::SERVICE => self.whistle(header, payload, wanted, out),
-            t if t == GestureEvent::SERVICE => self.gesture(header, payload, wanted, out),
-            t if t == GameStateDecision::SERVICE => self.decision(header, payload, wanted, out),
+            t if t == CameraFrame::SERVICE => self.camera(sample),
+            t if t == KeypointSet::SERVICE => self.keypoints(sample),
+            t if t == Spectrum::SERVICE => self.spectrum(sample),
+            t if t == WhistleEvent::SERVICE => self.whistle(sample),
+            t if t == GestureEvent::SERVICE => self.gesture(sample),
+            t if t == GameStateDecision::SERVICE => self.decision(sample),
             _ => Ok(()),
         };
         if let Err(reason) = result {
@@ -362,13 +372,8 @@ impl Converter {
         }
     }
 
-    fn camera(
-        &mut self,
-        h: &Header,
-        p: &[u8],
-        wanted: &dyn Fn(View) -> bool,
-        out: &mut dyn FnMut(View, &[u8]),
-    ) -> Result<(), String> {
+    fn camera(&mut self, s: Sample<'_>) -> Result<(), String> {
+        let Sample(h, p, wanted, out) = s;
         if !wanted(View::Camera) {
             return Ok(());
         }
@@ -424,13 +429,8 @@ impl Converter {
         Ok(())
     }
 
-    fn keypoints(
-        &mut self,
-        h: &Header,
-        p: &[u8],
-        wanted: &dyn Fn(View) -> bool,
-        out: &mut dyn FnMut(View, &[u8]),
-    ) -> Result<(), String> {
+    fn keypoints(&mut self, s: Sample<'_>) -> Result<(), String> {
+        let Sample(h, p, wanted, out) = s;
         if !wanted(View::Keypoints) {
             return Ok(());
         }
@@ -520,13 +520,8 @@ impl Converter {
         Ok(())
     }
 
-    fn spectrum(
-        &mut self,
-        h: &Header,
-        p: &[u8],
-        wanted: &dyn Fn(View) -> bool,
-        out: &mut dyn FnMut(View, &[u8]),
-    ) -> Result<(), String> {
+    fn spectrum(&mut self, s: Sample<'_>) -> Result<(), String> {
+        let Sample(h, p, wanted, out) = s;
         if !wanted(View::Spectrogram) {
             return Ok(());
         }
@@ -625,13 +620,8 @@ impl Converter {
         Ok(log_wanted.then_some(e))
     }
 
-    fn whistle(
-        &mut self,
-        h: &Header,
-        p: &[u8],
-        wanted: &dyn Fn(View) -> bool,
-        out: &mut dyn FnMut(View, &[u8]),
-    ) -> Result<(), String> {
+    fn whistle(&mut self, s: Sample<'_>) -> Result<(), String> {
+        let Sample(h, p, wanted, out) = s;
         let kind = |e: &WhistleEvent| if e.is_onset() { "onset" } else { "whole" };
         let duration_s = |e: &WhistleEvent| e.end_ns.saturating_sub(e.start_ns) as f64 / 1e9;
         let logged = self.event(p, View::Whistle, wanted, out, |e: &WhistleEvent| {
@@ -665,13 +655,8 @@ impl Converter {
         Ok(())
     }
 
-    fn gesture(
-        &mut self,
-        h: &Header,
-        p: &[u8],
-        wanted: &dyn Fn(View) -> bool,
-        out: &mut dyn FnMut(View, &[u8]),
-    ) -> Result<(), String> {
+    fn gesture(&mut self, s: Sample<'_>) -> Result<(), String> {
+        let Sample(h, p, wanted, out) = s;
         let name = |g: &GestureEvent| {
             Gesture::from_code(g.gesture)
                 .map(Gesture::name)
@@ -695,13 +680,8 @@ impl Converter {
         Ok(())
     }
 
-    fn decision(
-        &mut self,
-        h: &Header,
-        p: &[u8],
-        wanted: &dyn Fn(View) -> bool,
-        out: &mut dyn FnMut(View, &[u8]),
-    ) -> Result<(), String> {
+    fn decision(&mut self, s: Sample<'_>) -> Result<(), String> {
+        let Sample(h, p, wanted, out) = s;
         let logged = self.event(p, View::Decision, wanted, out, |d: &GameStateDecision| {
             // observe does not know the player number: 0.
             let published = h.stages().last().map_or(h.capture_ns, |s| s.published_ns);
