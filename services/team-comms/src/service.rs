@@ -444,15 +444,7 @@ impl TeamComms {
                     self.stats.signals_ignored += 1;
                     return;
                 }
-                self.outbox.announce(
-                    now_ns,
-                    self.gc.active_mask(),
-                    Announcement::Gesture {
-                        time_ns: e.first_frame_ns,
-                        probability: e.probability,
-                        kind: GestureKind::Ready,
-                    },
-                );
+                self.announce_gesture(now_ns, e, GestureKind::Ready);
                 self.on_ready(now_ns, e.first_frame_ns, e.probability, bit(me));
             }
             Some(Gesture::KickInLeft | Gesture::KickInRight)
@@ -483,20 +475,22 @@ impl TeamComms {
                     } else {
                         GestureKind::KickInOpponent
                     };
-                    self.outbox.announce(
-                        now_ns,
-                        self.gc.active_mask(),
-                        Announcement::Gesture {
-                            time_ns: e.first_frame_ns,
-                            probability: e.probability,
-                            kind,
-                        },
-                    );
+                    self.announce_gesture(now_ns, e, kind);
                 }
                 self.try_kick_in();
             }
             _ => self.stats.signals_ignored += 1,
         }
+    }
+
+    /// Tells the active teammates about our own gesture `e`, seen as `kind`.
+    fn announce_gesture(&mut self, now_ns: u64, e: &GestureEvent, kind: GestureKind) {
+        let gesture = Announcement::Gesture {
+            time_ns: e.first_frame_ns,
+            probability: e.probability,
+            kind,
+        };
+        self.outbox.announce(now_ns, self.gc.active_mask(), gesture);
     }
 
     fn on_ready(&mut self, now_ns: u64, signal_ns: u64, probability: f32, supporters: u32) {
