@@ -414,60 +414,9 @@ impl TeamMessage {
     }
 
     pub fn parse(bytes: &[u8]) -> Result<TeamMessage, TeamMessageError> {
-        if bytes.len() < HEADER_SIZE {
-            return Err(TeamMessageError::TooShort { got: bytes.len() });
-        }
-        let magic = [bytes[0], bytes[1]];
-        if magic != TEAM_MESSAGE_MAGIC {
-            return Err(TeamMessageError::WrongMagic { got: magic });
-        }
-        if bytes[2] != TEAM_MESSAGE_VERSION {
-            return Err(TeamMessageError::WrongVersion { got: bytes[2] });
-        }
-        let flags = bytes[5];
-        if flags & !KNOWN_FLAGS != 0 {
-            return Err(TeamMessageError::UnknownFlags {
-                got: flags & !KNOWN_FLAGS,
-            });
-        }
+        let flags = Self::parse_header(bytes)?;
         let has = |f: u8| flags & f != 0;
-        if has(FLAG_WHISTLE_SOURCE) && !has(FLAG_WHISTLE) {
-            return Err(TeamMessageError::StraySource);
-        }
-        if has(FLAG_RELAYED) && !has(FLAG_WHISTLE) {
-            return Err(TeamMessageError::StrayRelayed);
-        }
-        let relayed_at = HEADER_SIZE
-            + WHISTLE_SIZE
-            + if has(FLAG_WHISTLE_SOURCE) {
-                SOURCE_SIZE
-            } else {
-                0
-            };
-        let relayed_len = if has(FLAG_RELAYED) {
-            let n = *bytes.get(relayed_at).ok_or(TeamMessageError::WrongLength {
-                got: bytes.len(),
-                expected: relayed_at + 1,
-            })?;
-            if n == 0 || usize::from(n) > MAX_RELAYED {
-                return Err(TeamMessageError::InvalidRelayed {
-                    why: "count must be 1..=19",
-                });
-            }
-            1 + RELAYED_ENTRY_SIZE * usize::from(n)
-        } else {
-            0
-        };
-        let expected = HEADER_SIZE
-            + if has(FLAG_WHISTLE) { WHISTLE_SIZE } else { 0 }
-            + if has(FLAG_WHISTLE_SOURCE) {
-                SOURCE_SIZE
-            } else {
-                0
-            }
-            + relayed_len
-            + if has(FLAG_GESTURE) { GESTURE_SIZE } else { 0 }
-            + if has(FLAG_STATUS) { STATUS_SIZE } else { 0 };
+        let expected = Self::expected_len(bytes, flags)?;
         if bytes.len() != expected {
             return Err(TeamMessageError::WrongLength {
                 got: bytes.len(),
@@ -483,36 +432,7 @@ impl TeamMessage {
         };
         let mut at = HEADER_SIZE;
         let whistle = if has(FLAG_WHISTLE) {
-            let mut w = WhistleAnnouncement {
-                offset_ms: i32_le(bytes, at),
-                confidence: f32_le(bytes, at + 4),
-                channels_voted: bytes[at + 8],
-                channels_used: bytes[at + 9],
-                source: None,
-                relayed: Relayed::default(),
-            };
-            at += WHISTLE_SIZE;
-            if has(FLAG_WHISTLE_SOURCE) {
-                w.source = Some(WhistleSource::decode(bytes, at));
-                at += SOURCE_SIZE;
-            }
-            if has(FLAG_RELAYED) {
-                let n = usize::from(bytes[at]);
-                at += 1;
-                for _ in 0..n {
-                    let r = RelayedSighting {
-                        player: bytes[at],
-                        source: WhistleSource::decode(bytes, at + 1),
-                    };
-                    if !w.relayed.push(r) {
-                        return Err(TeamMessageError::InvalidRelayed {
-                            why: "a player is relayed twice",
-                        });
-                    }
-                    at += RELAYED_ENTRY_SIZE;
-                }
-            }
-            Some(w)
+            Some(Self::parse_whistle(bytes, flags, &mut at)?)
         } else {
             None
         };
@@ -556,6 +476,100 @@ impl TeamMessage {
         };
         message.validate()?;
         Ok(message)
+    }
+
+    /// Magic, version and flags; returns the flags, every one known and none without the
+    /// part it qualifies.
+    fn parse_header(bytes: &[u8]) -> Result<u8, TeamMessageError> {
+        if bytes.len() < HEADER_SIZE {
+            return Err(TeamMessageError::TooShort { got: bytes.len() });
+        }
+        let magic = [bytes[0], bytes[1]];
+        if magic != TEAM_MESSAGE_MAGIC {
+            return Err(TeamMessageError::WrongMagic { got: magic });
+        }
+        if bytes[2] != TEAM_MESSAGE_VERSION {
+            return Err(TeamMessageError::WrongVersion { got: bytes[2] });
+        }
+        let flags = bytes[5];
+        if flags & !KNOWN_FLAGS != 0 {
+            return Err(TeamMessageError::UnknownFlags {
+                got: flags & !KNOWN_FLAGS,
+            });
+        }
+        let has = |f: u8| flags & f != 0;
+        if has(FLAG_WHISTLE_SOURCE) && !has(FLAG_WHISTLE) {
+            return Err(TeamMessageError::StraySource);
+        }
+        if has(FLAG_RELAYED) && !has(FLAG_WHISTLE) {
+            return Err(TeamMessageError::StrayRelayed);
+        }
+        Ok(flags)
+    }
+
+    /// The length `flags` call for (the relayed list's count byte read from `bytes`).
+    fn expected_len(bytes: &[u8], flags: u8) -> Result<usize, TeamMessageError> {
+        let has = |f: u8| flags & f != 0;
+        let size = |f: u8, n: usize| if has(f) { n } else { 0 };
+        let relayed_at = HEADER_SIZE + WHISTLE_SIZE + size(FLAG_WHISTLE_SOURCE, SOURCE_SIZE);
+        let relayed_len = if has(FLAG_RELAYED) {
+            let n = *bytes.get(relayed_at).ok_or(TeamMessageError::WrongLength {
+                got: bytes.len(),
+                expected: relayed_at + 1,
+            })?;
+            if n == 0 || usize::from(n) > MAX_RELAYED {
+                return Err(TeamMessageError::InvalidRelayed {
+                    why: "count must be 1..=19",
+                });
+            }
+            1 + RELAYED_ENTRY_SIZE * usize::from(n)
+        } else {
+            0
+        };
+        Ok(HEADER_SIZE
+            + size(FLAG_WHISTLE, WHISTLE_SIZE)
+            + size(FLAG_WHISTLE_SOURCE, SOURCE_SIZE)
+            + relayed_len
+            + size(FLAG_GESTURE, GESTURE_SIZE)
+            + size(FLAG_STATUS, STATUS_SIZE))
+    }
+
+    /// The whistle part at `*at` (with its source and relayed sightings), moving `*at` past it.
+    fn parse_whistle(
+        bytes: &[u8],
+        flags: u8,
+        at: &mut usize,
+    ) -> Result<WhistleAnnouncement, TeamMessageError> {
+        let mut w = WhistleAnnouncement {
+            offset_ms: i32_le(bytes, *at),
+            confidence: f32_le(bytes, *at + 4),
+            channels_voted: bytes[*at + 8],
+            channels_used: bytes[*at + 9],
+            source: None,
+            relayed: Relayed::default(),
+        };
+        *at += WHISTLE_SIZE;
+        if flags & FLAG_WHISTLE_SOURCE != 0 {
+            w.source = Some(WhistleSource::decode(bytes, *at));
+            *at += SOURCE_SIZE;
+        }
+        if flags & FLAG_RELAYED != 0 {
+            let n = usize::from(bytes[*at]);
+            *at += 1;
+            for _ in 0..n {
+                let r = RelayedSighting {
+                    player: bytes[*at],
+                    source: WhistleSource::decode(bytes, *at + 1),
+                };
+                if !w.relayed.push(r) {
+                    return Err(TeamMessageError::InvalidRelayed {
+                        why: "a player is relayed twice",
+                    });
+                }
+                *at += RELAYED_ENTRY_SIZE;
+            }
+        }
+        Ok(w)
     }
 
     fn validate(&self) -> Result<(), TeamMessageError> {
