@@ -153,7 +153,7 @@ impl Schedule {
 mod tests {
     use super::*;
 
-    const MS: u64 = 1_000_000;
+    use refsense_msgs::NS_PER_MS;
 
     fn decision(state: GameState, set_play: u8, kicking_team: u8) -> GameStateDecision {
         GameStateDecision {
@@ -209,23 +209,23 @@ mod tests {
     fn the_rate_cap_looks_at_every_sixth_frame_of_30_fps_at_5_hz() {
         let mut s = signals(5.0);
         let looked: Vec<u64> = (0..60u64)
-            .map(|k| k * 1_000 * MS / 30)
+            .map(|k| k * 1_000 * NS_PER_MS / 30)
             .filter(|&t| s.verdict(t) == Verdict::Look)
             .collect();
         assert_eq!(looked.len(), 10, "{looked:?}");
         assert!(
             looked
                 .windows(2)
-                .all(|w| w[1] - w[0] == 200 * MS || w[1] - w[0] == 200 * MS - 1)
+                .all(|w| w[1] - w[0] == 200 * NS_PER_MS || w[1] - w[0] == 200 * NS_PER_MS - 1)
         );
     }
 
     #[test]
     fn a_clock_going_back_does_not_stop_the_looking() {
         let mut s = signals(5.0);
-        assert_eq!(s.verdict(1_000 * MS), Verdict::Look);
+        assert_eq!(s.verdict(1_000 * NS_PER_MS), Verdict::Look);
         assert_eq!(
-            s.verdict(10 * MS),
+            s.verdict(10 * NS_PER_MS),
             Verdict::Look,
             "a restarted capture clock"
         );

@@ -221,12 +221,12 @@ mod tests {
             .collect()
     }
 
-    const MS: u64 = 1_000_000;
+    use refsense_msgs::NS_PER_MS;
 
     #[test]
     fn a_gesture_counts_on_its_fourth_consecutive_frame_once() {
         let mut s = service(vec![Gesture::Ready; 6]);
-        let frames: Vec<_> = (0..6).map(|k| (1, k * 100 * MS)).collect();
+        let frames: Vec<_> = (0..6).map(|k| (1, k * 100 * NS_PER_MS)).collect();
         assert_eq!(
             events(&mut s, &frames),
             [false, false, false, true, false, false]
@@ -239,12 +239,12 @@ mod tests {
         let mut s = service(vec![Gesture::Ready; 7]);
         let frames = [
             (1, 0),
-            (1, 100 * MS),
-            (1, 200 * MS),
-            (2, 300 * MS),
-            (2, 400 * MS),
-            (2, 500 * MS),
-            (2, 600 * MS),
+            (1, 100 * NS_PER_MS),
+            (1, 200 * NS_PER_MS),
+            (2, 300 * NS_PER_MS),
+            (2, 400 * NS_PER_MS),
+            (2, 500 * NS_PER_MS),
+            (2, 600 * NS_PER_MS),
         ];
         assert_eq!(
             events(&mut s, &frames),
@@ -294,7 +294,7 @@ mod tests {
         let frame = rgb_frame();
         let at = |k: u64| FrameId {
             stream_id: 1,
-            capture_ns: k * 1_000 * MS / 30,
+            capture_ns: k * 1_000 * NS_PER_MS / 30,
         };
         s.decision(GameStateDecision {
             state: GameState::Playing.code(),

@@ -414,12 +414,12 @@ fn kick_in_geometry_decides_outside_the_band_and_the_mlp_inside() {
     }
 }
 
-const MS: u64 = 1_000_000;
+use refsense_msgs::NS_PER_MS;
 
 #[test]
 fn four_consecutive_frames_make_one_event() {
     let mut rule = TemporalFilter::new(TemporalConfig::default());
-    let t = |i: u64| 1_000 * MS + i * 33 * MS;
+    let t = |i: u64| 1_000 * NS_PER_MS + i * 33 * NS_PER_MS;
     for i in 0..3 {
         let s = rule.push(Gesture::Ready, 0.99, t(i));
         assert_eq!((s.gesture, s.event), (Gesture::None, None), "frame {i}");
@@ -444,7 +444,7 @@ fn four_consecutive_frames_make_one_event() {
 fn an_interrupted_run_starts_again() {
     let mut rule = TemporalFilter::new(TemporalConfig {
         min_frames: 4,
-        max_gap_ns: 100 * MS,
+        max_gap_ns: 100 * NS_PER_MS,
     });
     let seq = [
         Gesture::KickInLeft,
@@ -453,45 +453,61 @@ fn an_interrupted_run_starts_again() {
         Gesture::None,
     ];
     for (i, g) in seq.into_iter().enumerate() {
-        assert!(rule.push(g, 0.9, i as u64 * 33 * MS).event.is_none());
+        assert!(rule.push(g, 0.9, i as u64 * 33 * NS_PER_MS).event.is_none());
     }
     // `none` never confirms.
     for i in 4..20 {
-        let s = rule.push(Gesture::None, 0.9, i * 33 * MS);
+        let s = rule.push(Gesture::None, 0.9, i * 33 * NS_PER_MS);
         assert!(s.event.is_none() && s.gesture == Gesture::None);
     }
     // A gap longer than max_gap restarts the count.
     for i in 0..3 {
         assert!(
-            rule.push(Gesture::KickInRight, 0.9, 1_000 * MS + i * 33 * MS)
-                .event
-                .is_none()
+            rule.push(
+                Gesture::KickInRight,
+                0.9,
+                1_000 * NS_PER_MS + i * 33 * NS_PER_MS
+            )
+            .event
+            .is_none()
         );
     }
     assert!(
-        rule.push(Gesture::KickInRight, 0.9, 1_500 * MS)
+        rule.push(Gesture::KickInRight, 0.9, 1_500 * NS_PER_MS)
             .event
             .is_none()
     );
     for i in 1..3 {
         assert!(
-            rule.push(Gesture::KickInRight, 0.9, 1_500 * MS + i * 33 * MS)
-                .event
-                .is_none()
+            rule.push(
+                Gesture::KickInRight,
+                0.9,
+                1_500 * NS_PER_MS + i * 33 * NS_PER_MS
+            )
+            .event
+            .is_none()
         );
     }
     assert!(
-        rule.push(Gesture::KickInRight, 0.9, 1_600 * MS)
+        rule.push(Gesture::KickInRight, 0.9, 1_600 * NS_PER_MS)
             .event
             .is_some()
     );
     // Configurable length; reset forgets.
     let mut two = TemporalFilter::new(TemporalConfig {
         min_frames: 2,
-        max_gap_ns: 100 * MS,
+        max_gap_ns: 100 * NS_PER_MS,
     });
     two.push(Gesture::Ready, 1.0, 0);
     two.reset();
-    assert!(two.push(Gesture::Ready, 1.0, 10 * MS).event.is_none());
-    assert!(two.push(Gesture::Ready, 1.0, 20 * MS).event.is_some());
+    assert!(
+        two.push(Gesture::Ready, 1.0, 10 * NS_PER_MS)
+            .event
+            .is_none()
+    );
+    assert!(
+        two.push(Gesture::Ready, 1.0, 20 * NS_PER_MS)
+            .event
+            .is_some()
+    );
 }

@@ -100,23 +100,23 @@ mod tests {
     use super::*;
 
     /// One millisecond in nanoseconds (the tests' time unit).
-    const MS: u64 = crate::time::NS_PER_MS;
+    use crate::time::NS_PER_MS;
 
     #[test]
     fn two_robots_with_different_clocks_agree_on_a_detection_time() {
         // Robot A's monotonic clock is 7 s ahead of robot B's.
         let (mut a, mut b) = (CommonClock::default(), CommonClock::default());
-        let skew = 7_000 * MS;
+        let skew = 7_000 * NS_PER_MS;
         for n in 0..10u8 {
-            let t = 100_000 * MS + u64::from(n) * 500 * MS;
+            let t = 100_000 * NS_PER_MS + u64::from(n) * 500 * NS_PER_MS;
             a.on_control(n, t + skew);
-            b.on_control(n, t + 2 * MS); // B hears the broadcast 2 ms later
+            b.on_control(n, t + 2 * NS_PER_MS); // B hears the broadcast 2 ms later
         }
-        let whistle_a = 104_700 * MS + skew;
-        let (reference, offset) = a.encode(whistle_a, whistle_a + 50 * MS);
+        let whistle_a = 104_700 * NS_PER_MS + skew;
+        let (reference, offset) = a.encode(whistle_a, whistle_a + 50 * NS_PER_MS);
         assert_eq!(reference, TimeReference::GcPacket(9));
-        let on_b = b.decode(reference, offset, 104_800 * MS);
-        assert!((on_b as i64 - (104_700 * MS) as i64).unsigned_abs() <= 3 * MS);
+        let on_b = b.decode(reference, offset, 104_800 * NS_PER_MS);
+        assert!((on_b as i64 - (104_700 * NS_PER_MS) as i64).unsigned_abs() <= 3 * NS_PER_MS);
     }
 
     #[test]
@@ -124,25 +124,35 @@ mod tests {
         let mut b = CommonClock::default();
         for n in [250u8, 251, 252, 254, 255, 0, 1] {
             let k = (u64::from(n) + 6) % 256; // 250 -> 0 ... 1 -> 7
-            b.on_control(n, 1_000_000 * MS + k * 500 * MS);
+            b.on_control(n, 1_000_000 * NS_PER_MS + k * 500 * NS_PER_MS);
         }
         // Packet 253 was lost: k = 3.
         let t = b.decode(
             TimeReference::GcPacket(253),
             10,
-            1_000_000 * MS + 5_000 * MS,
+            1_000_000 * NS_PER_MS + 5_000 * NS_PER_MS,
         );
-        assert_eq!(t, 1_000_000 * MS + 1_500 * MS + 10 * MS);
+        assert_eq!(
+            t,
+            1_000_000 * NS_PER_MS + 1_500 * NS_PER_MS + 10 * NS_PER_MS
+        );
         // A packet newer than any we saw (2, k = 8).
-        let t = b.decode(TimeReference::GcPacket(2), 0, 1_000_000 * MS + 5_000 * MS);
-        assert_eq!(t, 1_000_000 * MS + 4_000 * MS);
+        let t = b.decode(
+            TimeReference::GcPacket(2),
+            0,
+            1_000_000 * NS_PER_MS + 5_000 * NS_PER_MS,
+        );
+        assert_eq!(t, 1_000_000 * NS_PER_MS + 4_000 * NS_PER_MS);
     }
 
     #[test]
     fn without_gamecontroller_times_refer_to_the_send_time() {
         let c = CommonClock::default();
-        let (reference, offset) = c.encode(900 * MS, 1_000 * MS);
+        let (reference, offset) = c.encode(900 * NS_PER_MS, 1_000 * NS_PER_MS);
         assert_eq!((reference, offset), (TimeReference::SendTime, -100));
-        assert_eq!(c.decode(reference, offset, 5_000 * MS), 4_900 * MS);
+        assert_eq!(
+            c.decode(reference, offset, 5_000 * NS_PER_MS),
+            4_900 * NS_PER_MS
+        );
     }
 }

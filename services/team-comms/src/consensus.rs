@@ -242,14 +242,14 @@ pub fn bit(p: u8) -> u32 {
 
 #[cfg(test)]
 mod tests {
-    /// One millisecond in nanoseconds (the tests' time unit).
-    const MS: u64 = crate::time::NS_PER_MS;
     use super::*;
+    /// One millisecond in nanoseconds (the tests' time unit).
+    use crate::time::NS_PER_MS;
 
     fn det(player: u8, t_ms: u64, confidence: f32, voted: u8, used: u8) -> WhistleDetection {
         WhistleDetection {
             player,
-            time_ns: 1_000_000 * MS + t_ms * MS,
+            time_ns: 1_000_000 * NS_PER_MS + t_ms * NS_PER_MS,
             confidence,
             channels_voted: voted,
             channels_used: used,
@@ -274,7 +274,7 @@ mod tests {
         c.add(det(1, 800, 0.8, 4, 4));
         let a = c.agreement(ALL5, 0).unwrap();
         assert_eq!(a.supporters, 0b101);
-        assert_eq!(a.time_ns, 1_000_000 * MS);
+        assert_eq!(a.time_ns, 1_000_000 * NS_PER_MS);
         assert!((a.confidence - 0.98).abs() < 1e-4);
     }
 
@@ -312,7 +312,7 @@ mod tests {
             c.add(det(2, i * 2_000, 0.9, 4, 4));
         }
         assert_eq!(c.detections.len(), MAX_DETECTIONS);
-        let oldest_kept = 1_000_000 * MS + (10_000 - 256) * 2_000 * MS;
+        let oldest_kept = 1_000_000 * NS_PER_MS + (10_000 - 256) * 2_000 * NS_PER_MS;
         assert!(c.detections.iter().all(|d| d.time_ns >= oldest_kept));
     }
 
@@ -337,6 +337,9 @@ mod tests {
         let mut c = WhistleConsensus::new(WhistleConfig::default());
         c.add(det(3, 0, 0.9, 4, 4));
         c.add(det(1, 100, 0.9, 4, 4));
-        assert_eq!(c.agreement(ALL5, 1_000_000 * MS + 50 * MS), None);
+        assert_eq!(
+            c.agreement(ALL5, 1_000_000 * NS_PER_MS + 50 * NS_PER_MS),
+            None
+        );
     }
 }

@@ -42,8 +42,8 @@ fn config(league: League) -> Config {
     Config::from_toml_with("", Some(league)).expect("the league's defaults")
 }
 
-const MS: u64 = 1_000_000;
-const S: u64 = 1_000 * MS;
+use refsense_msgs::NS_PER_MS;
+const S: u64 = 1_000 * NS_PER_MS;
 const TEAM: u8 = 24;
 const OPPONENT: u8 = 5;
 /// The simulated GameController's host; robot `p` sends from `10.0.<team>.<p>` (the SPL
@@ -126,7 +126,7 @@ impl Sim {
             for j in 0..self.robots.len() {
                 if j != i && !self.lost() {
                     let out = self.robots[j].process(
-                        self.now + MS,
+                        self.now + NS_PER_MS,
                         Input::Team {
                             bytes: &bytes,
                             from: robot_ip(player),
@@ -161,24 +161,24 @@ impl Sim {
         while self.now < end {
             if self.now >= self.next_gc_ns {
                 self.send_gc();
-                self.next_gc_ns += 500 * MS;
+                self.next_gc_ns += 500 * NS_PER_MS;
             }
             for i in 0..self.robots.len() {
                 let out = self.robots[i].process(self.now, Input::Tick);
                 self.handle(i, out);
             }
-            self.now += 10 * MS;
+            self.now += 10 * NS_PER_MS;
         }
     }
 
     fn set_state(&mut self, state: State) {
         self.gc.state = state;
-        self.run_for(600 * MS);
+        self.run_for(600 * NS_PER_MS);
     }
 
     fn whistle(&mut self, player: u8, confidence: f32) {
         let e = WhistleEvent {
-            start_ns: self.now - 200 * MS,
+            start_ns: self.now - 200 * NS_PER_MS,
             end_ns: self.now,
             confidence,
             channel_mask: 0b1111,
@@ -210,7 +210,7 @@ impl Sim {
     /// A whistle heard from `azimuth_deg` (head frame) at an estimated `distance_m`.
     fn whistle_from(&mut self, player: u8, azimuth_deg: f32, distance_m: f32) {
         let e = WhistleEvent {
-            start_ns: self.now - 200 * MS,
+            start_ns: self.now - 200 * NS_PER_MS,
             end_ns: self.now,
             confidence: 0.9,
             channel_mask: 0b1111,
@@ -242,7 +242,7 @@ impl Sim {
 
     fn gesture(&mut self, player: u8, gesture: Gesture, probability: f32) {
         let e = GestureEvent {
-            first_frame_ns: self.now - 300 * MS,
+            first_frame_ns: self.now - 300 * NS_PER_MS,
             last_frame_ns: self.now,
             frames: 4,
             probability,
@@ -280,12 +280,12 @@ in_both_leagues! {
         let mut sim = Sim::new_in(league, 5, |_| {});
         sim.set_state(State::Set);
         assert!(sim.all_in(GameState::Set));
-        let t_whistle = sim.now - 200 * MS;
+        let t_whistle = sim.now - 200 * NS_PER_MS;
         sim.whistle(2, 0.9);
-        sim.run_for(100 * MS);
+        sim.run_for(100 * NS_PER_MS);
         assert!(sim.all_in(GameState::Set), "one robot is not enough");
         sim.whistle(4, 0.8);
-        sim.run_for(300 * MS);
+        sim.run_for(300 * NS_PER_MS);
         assert!(sim.all_in(GameState::Playing));
         let d = sim.decision_of(1);
         assert_eq!(source(&d), DecisionSource::Teammates);
@@ -293,7 +293,7 @@ in_both_leagues! {
         assert_eq!(d.gc_state, GameState::Set as u8);
         assert_eq!(d.supporters_mask, 0b01010);
         assert_eq!(d.since_ns, t_whistle);
-        let hidden_ns = league.kick_off_hidden_ms() * MS;
+        let hidden_ns = league.kick_off_hidden_ms() * NS_PER_MS;
         assert_eq!(d.expected_gc_confirmation_ns, t_whistle + hidden_ns);
         // Dedup: two announcements (plus their repeat copies) are enough; nobody else spoke.
         let speakers: std::collections::BTreeSet<u8> = sim.sent.iter().map(|(p, _)| *p).collect();
@@ -316,10 +316,10 @@ in_both_leagues! {
             let mut sim = Sim::new_in(league, 5, |_| {});
             sim.set_state(State::Set);
             let start = sim.now;
-            sim.run_for(40 * MS);
+            sim.run_for(40 * NS_PER_MS);
             sim.whistle_part(2, start, WhistleEvent::ONSET);
-            sim.whistle_part(4, start + MS, WhistleEvent::ONSET);
-            sim.run_for(100 * MS);
+            sim.whistle_part(4, start + NS_PER_MS, WhistleEvent::ONSET);
+            sim.run_for(100 * NS_PER_MS);
             assert!(
                 sim.all_in(GameState::Playing),
                 "the team moves while the whistle is still going"
@@ -329,10 +329,10 @@ in_both_leagues! {
                 start,
                 "the decision dates from the whistle's start"
             );
-            sim.run_for(660 * MS);
+            sim.run_for(660 * NS_PER_MS);
             if wholes {
                 sim.whistle_part(2, start, WhistleEvent::WHOLE);
-                sim.whistle_part(4, start + MS, WhistleEvent::WHOLE);
+                sim.whistle_part(4, start + NS_PER_MS, WhistleEvent::WHOLE);
             }
             sim.run_for(3 * S);
             // Not a second (goal) whistle in PLAYING.
@@ -348,10 +348,10 @@ in_both_leagues! {
         let mut sim = Sim::new_in(league, 5, |_| {});
         sim.set_state(State::Set);
         let start = sim.now;
-        sim.run_for(500 * MS);
+        sim.run_for(500 * NS_PER_MS);
         sim.whistle_part(1, start, WhistleEvent::WHOLE);
         sim.whistle_part(3, start, WhistleEvent::WHOLE);
-        sim.run_for(100 * MS);
+        sim.run_for(100 * NS_PER_MS);
         assert!(sim.all_in(GameState::Playing));
     }
 }
@@ -379,10 +379,10 @@ in_both_leagues! {
         sim.set_state(State::Set);
         sim.whistle(1, 0.7);
         sim.whistle(2, 0.7);
-        sim.run_for(300 * MS);
+        sim.run_for(300 * NS_PER_MS);
         assert!(sim.all_in(GameState::Set), "1.4 < 1.5");
         sim.whistle(3, 0.9);
-        sim.run_for(300 * MS);
+        sim.run_for(300 * NS_PER_MS);
         assert!(sim.all_in(GameState::Playing));
     }
 }
@@ -394,7 +394,7 @@ in_both_leagues! {
             sim.set_state(state);
             sim.whistle(1, 0.9);
             sim.whistle(2, 0.9);
-            sim.run_for(500 * MS);
+            sim.run_for(500 * NS_PER_MS);
             assert_eq!(sim.state_of(3) as u8, state.code(), "{state:?}");
             assert!(sim.sent.is_empty(), "nothing worth announcing in {state:?}");
         }
@@ -407,7 +407,7 @@ in_both_leagues! {
         sim.set_state(State::Set);
         sim.whistle(1, 0.9);
         sim.whistle(2, 0.9);
-        sim.run_for(300 * MS);
+        sim.run_for(300 * NS_PER_MS);
         assert!(sim.all_in(GameState::Playing));
         sim.penalise(3, Penalty::IllegalMotionInSet);
         sim.run_for(S);
@@ -417,7 +417,7 @@ in_both_leagues! {
         sim.run_for(2 * S);
         sim.whistle(4, 0.9);
         sim.whistle(5, 0.9);
-        sim.run_for(300 * MS);
+        sim.run_for(300 * NS_PER_MS);
         assert_eq!(sim.state_of(1), GameState::Playing);
     }
 }
@@ -428,9 +428,9 @@ in_both_leagues! {
         sim.set_state(State::Set);
         sim.whistle(1, 0.9);
         sim.whistle(2, 0.9);
-        sim.run_for(300 * MS);
+        sim.run_for(300 * NS_PER_MS);
         assert!(sim.all_in(GameState::Playing));
-        let hidden_ns = league.kick_off_hidden_ms() * MS;
+        let hidden_ns = league.kick_off_hidden_ms() * NS_PER_MS;
         sim.run_for(hidden_ns - S);
         assert!(sim.all_in(GameState::Playing));
         sim.run_for(7 * S); // the delay + 5 s grace passed, GameController still says SET
@@ -443,10 +443,10 @@ in_both_leagues! {
 fn the_goal_whistle_in_playing_means_ready_with_the_kick_off_team_unknown() {
     let mut sim = Sim::new(5, |_| {});
     sim.set_state(State::Playing);
-    let t = sim.now - 200 * MS;
+    let t = sim.now - 200 * NS_PER_MS;
     sim.whistle(5, 0.9);
     sim.whistle(4, 0.9);
-    sim.run_for(300 * MS);
+    sim.run_for(300 * NS_PER_MS);
     assert!(sim.all_in(GameState::Ready));
     let d = sim.decision_of(1);
     assert_eq!(d.kicking_team, 255);
@@ -457,7 +457,7 @@ fn the_goal_whistle_in_playing_means_ready_with_the_kick_off_team_unknown() {
     sim.set_state(State::Playing);
     sim.whistle(5, 0.9);
     sim.whistle(4, 0.9);
-    sim.run_for(300 * MS);
+    sim.run_for(300 * NS_PER_MS);
     assert!(sim.all_in(GameState::Playing));
 }
 
@@ -465,9 +465,9 @@ fn the_goal_whistle_in_playing_means_ready_with_the_kick_off_team_unknown() {
 fn the_ready_gesture_moves_the_first_mover_at_once_and_the_others_after_the_follow_delay() {
     let mut sim = Sim::new(5, |_| {});
     sim.set_state(State::Standby);
-    let t = sim.now - 300 * MS;
+    let t = sim.now - 300 * NS_PER_MS;
     sim.gesture(2, Gesture::Ready, 0.9);
-    sim.run_for(200 * MS);
+    sim.run_for(200 * NS_PER_MS);
     // Player 5 (highest active) is the sacrificial first mover.
     assert_eq!(sim.robots[0].first_mover(), 5);
     assert_eq!(sim.state_of(5), GameState::Ready);
@@ -492,7 +492,7 @@ fn the_ready_gesture_moves_the_first_mover_at_once_and_the_others_after_the_foll
 fn challenge_shield_expects_ready_35_s_after_the_gesture() {
     let mut sim = Sim::new(5, |c| c.competition = Competition::ChallengeShield);
     sim.set_state(State::Standby);
-    let t = sim.now - 300 * MS;
+    let t = sim.now - 300 * NS_PER_MS;
     sim.gesture(1, Gesture::Ready, 0.9);
     sim.run_for(4 * S);
     assert!(sim.all_in(GameState::Ready));
@@ -504,7 +504,7 @@ fn a_motion_in_standby_penalty_stops_the_followers_and_rolls_back_the_first_move
     let mut sim = Sim::new(5, |_| {});
     sim.set_state(State::Standby);
     sim.gesture(3, Gesture::Ready, 0.9);
-    sim.run_for(500 * MS);
+    sim.run_for(500 * NS_PER_MS);
     assert_eq!(sim.state_of(5), GameState::Ready);
     // The referee saw no gesture: every robot of the team is penalised.
     for p in 1..=5 {
@@ -541,9 +541,9 @@ fn a_kick_in_gesture_reveals_the_hidden_kicking_team() {
     sim.set_state(State::Playing);
     sim.gc.set_play = SetPlay::KickIn;
     sim.gc.kicking_team = 255;
-    sim.run_for(600 * MS);
+    sim.run_for(600 * NS_PER_MS);
     sim.gesture(2, Gesture::KickInLeft, 0.9);
-    sim.run_for(300 * MS);
+    sim.run_for(300 * NS_PER_MS);
     for p in 1..=3 {
         let d = sim.decision_of(p);
         assert_eq!(d.kicking_team, OPPONENT, "player {p}");
@@ -552,7 +552,7 @@ fn a_kick_in_gesture_reveals_the_hidden_kicking_team() {
     }
     // The set play ends: back to what the GameController says.
     sim.gc.set_play = SetPlay::None;
-    sim.run_for(600 * MS);
+    sim.run_for(600 * NS_PER_MS);
     assert_eq!(sim.decision_of(1).kicking_team, 255);
     assert_eq!(
         team_comms::our_team_kicks(Gesture::KickInRight, core::f32::consts::FRAC_PI_2),
@@ -574,12 +574,12 @@ in_both_leagues! {
         for round in 0..30u8 {
             sim.whistle(1 + round % 5, 0.9);
             sim.whistle(1 + (round + 1) % 5, 0.9);
-            sim.run_for(400 * MS);
+            sim.run_for(400 * NS_PER_MS);
             let p = 1 + round % 5;
             sim.penalise(p, Penalty::IllegalMotionInSet);
-            sim.run_for(600 * MS);
+            sim.run_for(600 * NS_PER_MS);
             sim.penalise(p, Penalty::None);
-            sim.run_for(600 * MS);
+            sim.run_for(600 * NS_PER_MS);
         }
         // Each robot counts only its own messages since the last packet, so together they may
         // pass the floor by what they send within one packet interval: the floor is kept for
@@ -603,7 +603,7 @@ in_both_leagues! {
         sim.run_for(10 * S);
         let times: Vec<u64> = sim.status.iter().map(|(_, t)| *t).collect();
         assert!(
-            times.windows(2).all(|w| w[1] - w[0] >= 500 * MS),
+            times.windows(2).all(|w| w[1] - w[0] >= 500 * NS_PER_MS),
             "never > 2/s"
         );
         let mut r = TeamComms::new(Config {
@@ -715,7 +715,7 @@ in_both_leagues! {
         sim.set_state(State::Set);
         sim.whistle(1, 0.9);
         sim.whistle(2, 0.9);
-        sim.run_for(50 * MS);
+        sim.run_for(50 * NS_PER_MS);
         // The GameController confirms before the repeat copies are out.
         sim.gc.state = State::Playing;
         sim.send_gc();
@@ -737,7 +737,7 @@ in_both_leagues! {
         let sent_before = sim.sent.len();
         sim.whistle_from(1, 95.0, 8.0);
         sim.whistle_from(2, 85.0, 8.0);
-        sim.run_for(500 * MS);
+        sim.run_for(500 * NS_PER_MS);
         assert!(
             sim.all_in(GameState::Set),
             "another field's whistle moved the team"
@@ -747,10 +747,10 @@ in_both_leagues! {
             assert_eq!(sim.robots[usize::from(p - 1)].stats.whistles_not_ours, 1);
         }
         // Our referee, 1.5 m away on the same bearing: the team moves.
-        sim.run_for(600 * MS);
+        sim.run_for(600 * NS_PER_MS);
         sim.whistle_from(1, 95.0, 1.5);
         sim.whistle_from(2, 85.0, 1.2);
-        sim.run_for(500 * MS);
+        sim.run_for(500 * NS_PER_MS);
         assert!(sim.all_in(GameState::Playing));
     }
 }
@@ -766,7 +766,7 @@ in_both_leagues! {
         let toward = |x: f32, y: f32| (9.0f32 - y).atan2(0.0 - x).to_degrees();
         sim.whistle_from(1, toward(-2.0, 0.0), 0.0);
         sim.whistle_from(2, toward(2.0, 0.0), 0.0);
-        sim.run_for(500 * MS);
+        sim.run_for(500 * NS_PER_MS);
         assert!(
             sim.all_in(GameState::Set),
             "crossing off the field moved the team"
@@ -778,11 +778,11 @@ in_both_leagues! {
         // The same robots hearing a referee at (1, 3.2) on our side line 1.5 s later: it crosses on
         // our carpet. Neither the rejected whistle's repeat copies nor its announcement refractory
         // hold it back.
-        sim.run_for(1500 * MS);
+        sim.run_for(1500 * NS_PER_MS);
         let toward = |x: f32, y: f32| (3.2f32 - y).atan2(1.0 - x).to_degrees();
         sim.whistle_from(1, toward(-2.0, 0.0), 0.0);
         sim.whistle_from(2, toward(2.0, 0.0), 0.0);
-        sim.run_for(500 * MS);
+        sim.run_for(500 * NS_PER_MS);
         assert!(sim.all_in(GameState::Playing));
     }
 }
@@ -793,12 +793,12 @@ in_both_leagues! {
         sim.set_state(State::Set);
         sim.whistle_from(1, 90.0, 40.0);
         sim.whistle_from(2, 90.0, 40.0);
-        sim.run_for(500 * MS);
+        sim.run_for(500 * NS_PER_MS);
         assert!(sim.all_in(GameState::Set));
-        sim.run_for(600 * MS);
+        sim.run_for(600 * NS_PER_MS);
         sim.whistle_from(1, 90.0, 8.0);
         sim.whistle_from(2, 90.0, 8.0);
-        sim.run_for(500 * MS);
+        sim.run_for(500 * NS_PER_MS);
         assert!(
             sim.all_in(GameState::Playing),
             "8 m is within our field's reach"
@@ -818,7 +818,7 @@ in_both_leagues! {
             }),
         );
         let out = r.process(
-            MS,
+            NS_PER_MS,
             Input::Control {
                 bytes: &ControlPacket::new_game_in(league, 24, 5, 7).encode().unwrap(),
                 from: GC,
@@ -900,7 +900,7 @@ in_both_leagues! {
         }
         for _ in 0..10 {
             sim.control_from(IpAddr::V4(Ipv4Addr::new(10, 0, 0, 66)), &fake);
-            sim.run_for(100 * MS);
+            sim.run_for(100 * NS_PER_MS);
         }
         let after: Vec<_> = (1..=5).map(|p| sim.decision_of(p)).collect();
         assert_eq!(before, after, "the spoofed packets moved a robot");
@@ -910,7 +910,7 @@ in_both_leagues! {
         assert!(sim.robots.iter().all(|r| r.budget_left() > Some(0)));
         sim.whistle(2, 0.9);
         sim.whistle(4, 0.9);
-        sim.run_for(300 * MS);
+        sim.run_for(300 * NS_PER_MS);
         assert!(sim.all_in(GameState::Playing));
     }
 }
@@ -926,7 +926,7 @@ in_both_leagues! {
         sim.control_from(new_host, &packet);
         assert!(sim.all_in(GameState::Ready));
         // ...after 5 s of its silence the new host is the GameController.
-        sim.now += 5_100 * MS;
+        sim.now += 5_100 * NS_PER_MS;
         sim.control_from(new_host, &packet);
         assert!(sim.all_in(GameState::Set));
     }
@@ -953,7 +953,7 @@ fn a_teammate_number_from_a_foreign_address_moves_nobody() {
     assert_eq!(sim.stats_sum(|s| s.team_wrong_address), 4 * 40);
     // The real player 2, from its own address, does.
     sim.team_from(robot_ip(2), &ready_message(2, 1));
-    sim.run_for(100 * MS);
+    sim.run_for(100 * NS_PER_MS);
     assert_eq!(sim.state_of(5), GameState::Ready);
 }
 
@@ -965,7 +965,7 @@ in_both_leagues! {
         sim.team_from(robot_ip(3), &m);
         sim.team_from(robot_ip(3), &m);
         sim.team_from(robot_ip(3), &m);
-        sim.run_for(300 * MS);
+        sim.run_for(300 * NS_PER_MS);
         // Player 3 itself drops its own echo; the other four each drop two replays.
         assert_eq!(sim.stats_sum(|s| s.team_replayed), 8);
         assert!(
@@ -984,7 +984,7 @@ in_both_leagues! {
         for (p, c) in [(3, 1), (4, 1), (3, 2), (4, 2)] {
             sim.team_from(robot_ip(p), &whistle_message(p, c, -100));
         }
-        sim.run_for(300 * MS);
+        sim.run_for(300 * NS_PER_MS);
         assert!(
             sim.all_in(GameState::Set),
             "penalised robots moved the team"
@@ -1000,7 +1000,7 @@ in_both_leagues! {
         for (p, c) in [(2, 1), (3, 1)] {
             sim.team_from(robot_ip(p), &whistle_message(p, c, 60_000));
         }
-        sim.run_for(300 * MS);
+        sim.run_for(300 * NS_PER_MS);
         assert!(sim.all_in(GameState::Set));
         assert_eq!(sim.stats_sum(|s| s.team_future), 8);
     }
@@ -1029,7 +1029,7 @@ in_both_leagues! {
         let sent_before = sim.sent.len();
         sim.whistle(1, 0.9);
         sim.whistle(4, 0.9);
-        sim.run_for(400 * MS);
+        sim.run_for(400 * NS_PER_MS);
         assert!(sim.all_in(GameState::Playing));
         assert!(
             sim.sent[sent_before..].iter().any(|(p, _)| *p == 1),
@@ -1071,10 +1071,10 @@ fn hsl_has_no_ready_gesture_and_a_kick_in_gesture_never_overrules_the_shown_kick
         division: refsense_spl::Division::Small,
         stopped: true,
     };
-    sim.run_for(600 * MS);
+    sim.run_for(600 * NS_PER_MS);
     // "Right" at heading +90 degrees means our team kicks (see the SPL kick-in test).
     sim.gesture(2, Gesture::KickInRight, 0.95);
-    sim.run_for(600 * MS);
+    sim.run_for(600 * NS_PER_MS);
     for p in 1..=3 {
         let d = sim.decision_of(p);
         assert_eq!(d.kicking_team, OPPONENT, "player {p}");
@@ -1089,7 +1089,7 @@ fn hsl_has_no_ready_gesture_and_a_kick_in_gesture_never_overrules_the_shown_kick
         division: refsense_spl::Division::Small,
         stopped: false,
     };
-    sim.run_for(600 * MS);
+    sim.run_for(600 * NS_PER_MS);
     assert_eq!(sim.decision_of(1).stopped, 0);
 }
 
@@ -1113,7 +1113,7 @@ fn each_profile_refuses_the_other_leagues_control_packets() {
         assert_eq!(r.stats.control_invalid, 1, "{mine}");
         assert_eq!(r.budget_left(), None, "{mine}");
         let out = r.process(
-            MS,
+            NS_PER_MS,
             Input::Control {
                 bytes: &ControlPacket::new_game_in(mine, 24, 5, 7).encode().unwrap(),
                 from: GC,
@@ -1134,7 +1134,7 @@ in_both_leagues! {
         let toward = |x: f32, y: f32| (3.2f32 - y).atan2(1.0 - x).to_degrees();
         sim.whistle_from(1, toward(-2.0, 0.0), 0.0);
         sim.whistle_from(2, toward(2.0, 0.0), 0.0);
-        sim.run_for(500 * MS);
+        sim.run_for(500 * NS_PER_MS);
         assert!(sim.all_in(GameState::Playing));
         let relayed: Vec<(u8, Vec<u8>)> = sim
             .sent
@@ -1196,7 +1196,7 @@ fn hsl_a_relayed_bearing_puts_a_next_field_whistle_off_our_field_for_a_robot_tha
         r.process(
             now,
             Input::Whistle(WhistleEvent {
-                start_ns: now - 200 * MS,
+                start_ns: now - 200 * NS_PER_MS,
                 end_ns: now,
                 confidence: 0.9,
                 channel_mask: 0b1111,
@@ -1214,14 +1214,14 @@ fn hsl_a_relayed_bearing_puts_a_next_field_whistle_off_our_field_for_a_robot_tha
             });
         }
         r.process(
-            now + MS,
+            now + NS_PER_MS,
             Input::Team {
                 bytes: &m.encode().unwrap(),
                 from: robot_ip(2),
             },
         );
         for t in 0..50 {
-            r.process(now + 2 * MS + t * 10 * MS, Input::Tick);
+            r.process(now + 2 * NS_PER_MS + t * 10 * NS_PER_MS, Input::Tick);
         }
         (
             GameState::from_code(r.decision().state).unwrap(),

@@ -13,7 +13,7 @@ use refsense_spl::{
 };
 use team_comms::{Config, Input, TeamComms};
 
-const MS: u64 = 1_000_000;
+use refsense_msgs::NS_PER_MS;
 
 /// Reads the fuzz input front to back; past its end every read is `None` or zero.
 struct Bytes<'a>(&'a [u8]);
@@ -85,11 +85,11 @@ fn team_comms_in(league: League, data: &[u8]) {
     let mut tc = TeamComms::new(config);
     let mut b = Bytes(data);
     // CLOCK_MONOTONIC of a robot up for a while: whistles may start before it.
-    let mut now: u64 = 3_600_000 * MS;
+    let mut now: u64 = 3_600_000 * NS_PER_MS;
     let mut gc = ControlPacket::new_game_in(league, team, team.wrapping_add(1), 7);
     let mut messages_out = 0u64;
     while let Some(op) = b.u8() {
-        now += u64::from(b.byte()) * 10 * MS;
+        now += u64::from(b.byte()) * 10 * NS_PER_MS;
         let encoded;
         let input = match op % 9 {
             0 => {
@@ -138,7 +138,7 @@ fn team_comms_in(league: League, data: &[u8]) {
                 }
             }
             4 => {
-                let start_ns = now.saturating_sub(u64::from(b.u16()) * MS);
+                let start_ns = now.saturating_sub(u64::from(b.u16()) * NS_PER_MS);
                 let used = b.byte() % 9;
                 Input::Whistle(WhistleEvent {
                     start_ns,
@@ -154,7 +154,7 @@ fn team_comms_in(league: League, data: &[u8]) {
                 })
             }
             5 => Input::Gesture(GestureEvent {
-                first_frame_ns: now.saturating_sub(u64::from(b.u16()) * MS),
+                first_frame_ns: now.saturating_sub(u64::from(b.u16()) * NS_PER_MS),
                 last_frame_ns: now,
                 frames: u32::from(b.byte()),
                 probability: b.unit(),
@@ -176,7 +176,7 @@ fn team_comms_in(league: League, data: &[u8]) {
             7 => Input::Tick,
             _ => {
                 // A long silence: a GameController or teammate gone for up to 65 s.
-                now += u64::from(b.u16()) * MS;
+                now += u64::from(b.u16()) * NS_PER_MS;
                 Input::Tick
             }
         };
