@@ -112,3 +112,42 @@ fn sequence_mode_adds_the_frame_answer() {
     }
     assert_eq!(lines[4]["run_frames"], 5);
 }
+
+#[test]
+fn the_1x1_conv_override_runs_either_way_alike_and_refuses_an_unknown_value() {
+    let good = testdata("pose2sim_cam01_f010_lb192.png");
+    let run = |value: &str| {
+        Command::new(env!("CARGO_BIN_EXE_pose-inference"))
+            .env("REFSENSE_POINTWISE", value)
+            .args(["detect", &good])
+            .output()
+            .unwrap()
+    };
+    let keypoints = |out: &std::process::Output| -> Vec<f64> {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        v["keypoints"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|k| k.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()))
+            .collect()
+    };
+    let (ours, tracts) = (keypoints(&run("refsense")), keypoints(&run("tract")));
+    assert_eq!(ours.len(), tracts.len());
+    for (a, b) in ours.iter().zip(&tracts) {
+        assert!((a - b).abs() < 1e-3, "{a} vs {b}");
+    }
+    let bad = run("fast");
+    assert!(!bad.status.success());
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        stderr.contains("REFSENSE_POINTWISE=\"fast\"")
+            && stderr.contains("auto, refsense or tract"),
+        "{stderr}"
+    );
+}
