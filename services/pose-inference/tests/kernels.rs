@@ -11,19 +11,27 @@ use pose_inference::{MOVENET_MODEL, load_image};
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::ops::change_axes::wire_with_rank_broadcast;
 use tract_onnx::tract_core::ops::cnn::{Conv, KernelFormat, PaddingSpec, PoolSpec};
-use tract_onnx::tract_core::ops::einsum::EinSum;
 use tract_onnx::tract_core::ops::math::{max, min};
 use tract_onnx::tract_core::ops::nn::{
     CoordTransformer, DataFormat, Interpolator, Nearest, Resize,
 };
 
-/// MoveNet with `kernels` against tract's own plan on the real reference frames: the max abs
-/// difference of the keypoints (normalised coordinates and scores) over the frames.
-fn movenet_against_tract(kernels: Kernels, expected: Replaced) -> f32 {
+#[test]
+fn movenet_with_refsense_kernels_gives_tracts_keypoints_on_real_frames() {
     let model = repo().join(MOVENET_MODEL);
-    let mut ours = MoveNet::load_with(&model, kernels).unwrap();
+    let mut ours = MoveNet::load_with(&model, Kernels::Refsense).unwrap();
     let mut tract = MoveNet::load_with(&model, Kernels::Tract).unwrap();
-    assert_eq!(ours.replaced(), expected);
+    // every depthwise conv and resize of MoveNet, and the clamps that follow 17 of the convs
+    // (the other 7 convs feed their 1x1 projection directly)
+    assert_eq!(
+        ours.replaced(),
+        Replaced {
+            uniform_consts: 2,
+            depthwise: 24,
+            clamps: 17,
+            resizes: 3
+        }
+    );
     assert_eq!(tract.replaced(), Replaced::default());
     let frames = [
         "astronaut_lb192.png",
@@ -31,7 +39,6 @@ fn movenet_against_tract(kernels: Kernels, expected: Replaced) -> f32 {
         "pose2sim_cam01_f050_lb192.png",
         "pose2sim_cam01_f090_lb192.png",
     ];
-    let mut worst = 0.0f32;
     for name in frames {
         let rgb = load_image(&repo().join("models/movenet/testdata").join(name)).unwrap();
         let input: &[u8; INPUT_BYTES] = rgb.as_raw().as_slice().try_into().unwrap();
@@ -45,40 +52,9 @@ fn movenet_against_tract(kernels: Kernels, expected: Replaced) -> f32 {
         };
         let (a, b) = (flat(&mut ours), flat(&mut tract));
         let d = max_abs(&a, &b);
-        eprintln!("{name}: {kernels:?} kernels vs tract's max abs diff {d:.2e}");
-        worst = worst.max(d);
+        eprintln!("{name}: refsense kernels vs tract's max abs diff {d:.2e}");
+        assert!(d < 1e-4, "{name}: {d}");
     }
-    worst
-}
-
-/// Every depthwise conv and resize of MoveNet, and the clamps that follow 17 of the convs (the
-/// other 7 convs feed their 1x1 projection directly).
-const DEPTHWISE_AND_RESIZES: Replaced = Replaced {
-    uniform_consts: 2,
-    depthwise: 24,
-    clamps: 17,
-    resizes: 3,
-    pointwise: 0,
-};
-
-#[test]
-fn movenet_with_refsense_kernels_gives_tracts_keypoints_on_real_frames() {
-    // The 1x1 convs are refsense's only where tract's matrix kernels lack FMA; this test's
-    // CPUs have it.
-    let d = movenet_against_tract(Kernels::Refsense, DEPTHWISE_AND_RESIZES);
-    assert!(d < 1e-4, "{d}");
-}
-
-#[test]
-fn movenet_with_every_refsense_kernel_gives_tracts_keypoints_on_real_frames() {
-    // What the NAO runs: the 1x1 convs over CHW planes too (37 of MoveNet's 50 matrix
-    // products; the first conv's and the heads' have other layouts and stay tract's).
-    let all = Replaced {
-        pointwise: 37,
-        ..DEPTHWISE_AND_RESIZES
-    };
-    let d = movenet_against_tract(Kernels::RefsenseAll, all);
-    assert!(d < 1e-4, "{d}");
 }
 
 fn values(n: usize, seed: f32) -> Vec<f32> {
@@ -89,14 +65,9 @@ fn values(n: usize, seed: f32) -> Vec<f32> {
 
 /// Runs `model` optimised both ways on `input`; returns what was replaced and the max abs diff.
 fn both_ways(model: TypedModel, input: Tensor) -> (Replaced, f32) {
-    both_ways_with(model, input, Kernels::Refsense)
-}
-
-/// [`both_ways`] with refsense's `kernels`.
-fn both_ways_with(model: TypedModel, input: Tensor, kernels: Kernels) -> (Replaced, f32) {
     let (tract, none) = optimize(model.clone(), Kernels::Tract).unwrap();
     assert_eq!(none, Replaced::default());
-    let (ours, replaced) = optimize(model, kernels).unwrap();
+    let (ours, replaced) = optimize(model, Kernels::Refsense).unwrap();
     let run = |m: TypedModel| {
         let out = m
             .into_runnable()
@@ -197,126 +168,6 @@ fn depthwise_convs_built_from_tracts_conv_op_give_tracts_answers() {
         }
     }
     assert_eq!(n, 96);
-}
-
-/// A 1x1 conv over `[k, h, w]` as MoveNet's decluttered graph has it (tract's `EinSum
-/// IHW,OI->OHW`), its bias add, the block input added back (when `k == o`), and a ReLU6.
-fn pointwise_model(
-    k: usize,
-    o: usize,
-    [h, w]: [usize; 2],
-    residual: bool,
-    relu6: bool,
-) -> (TypedModel, Tensor) {
-    let mut model = TypedModel::default();
-    let x = model.add_source("x", f32::fact([k, h, w])).unwrap();
-    let weights = model
-        .add_const(
-            "w",
-            Tensor::from_shape(&[o, k], &values(o * k, 5.0)).unwrap(),
-        )
-        .unwrap();
-    let bias = model
-        .add_const(
-            "b",
-            Tensor::from_shape(&[o, 1, 1], &values(o, 9.0)).unwrap(),
-        )
-        .unwrap();
-    let einsum = EinSum::new("IHW,OI->OHW".parse().unwrap(), f32::datum_type());
-    let mut y = model.wire_node("conv", einsum, &[x, weights]).unwrap();
-    y = model
-        .wire_node(
-            "conv.bias",
-            tract_onnx::tract_core::ops::math::add(),
-            &[y[0], bias],
-        )
-        .unwrap();
-    if residual {
-        y = model
-            .wire_node("add", tract_onnx::tract_core::ops::math::add(), &[y[0], x])
-            .unwrap();
-    }
-    if relu6 {
-        let lo = model.add_const("lo", tensor3(&[[[0f32]]])).unwrap();
-        let hi = model.add_const("hi", tensor3(&[[[6f32]]])).unwrap();
-        y = model.wire_node("relu6.max", max(), &[y[0], lo]).unwrap();
-        y = model.wire_node("relu6.min", min(), &[y[0], hi]).unwrap();
-    }
-    model.select_output_outlets(&y).unwrap();
-    let input = Tensor::from_shape(&[k, h, w], &values(k * h * w, 2.0)).unwrap();
-    (model, input)
-}
-
-#[test]
-fn one_by_one_convs_built_from_tracts_einsum_give_tracts_answers() {
-    let mut n = 0;
-    for (k, o) in [
-        (16, 96),
-        (96, 24),
-        (24, 24),
-        (144, 32),
-        (5, 7),
-        (1, 1),
-        (32, 32),
-    ] {
-        for hw in [[12, 12], [7, 9], [1, 3], [24, 24]] {
-            for residual in [false, true].into_iter().filter(|r| !r || k == o) {
-                for relu6 in [false, true] {
-                    let what = format!("{k}->{o} {hw:?} residual {residual} relu6 {relu6}");
-                    let (model, input) = pointwise_model(k, o, hw, residual, relu6);
-                    let (replaced, d) = both_ways_with(model, input, Kernels::RefsenseAll);
-                    assert_eq!(replaced.pointwise, 1, "{what}: {replaced:?}");
-                    eprintln!("{what}: max abs diff {d:.2e}");
-                    assert!(d < 1e-4, "{what}: max abs diff {d}");
-                    n += 1;
-                }
-            }
-        }
-    }
-    assert_eq!(n, 80);
-}
-
-#[test]
-fn a_one_by_one_conv_without_its_bias_or_in_another_layout_stays_tracts() {
-    // without the bias add the pattern is not MoveNet's: left alone
-    let mut model = TypedModel::default();
-    let x = model.add_source("x", f32::fact([4, 3, 3])).unwrap();
-    let weights = model
-        .add_const("w", Tensor::from_shape(&[2, 4], &values(8, 1.0)).unwrap())
-        .unwrap();
-    let einsum = EinSum::new("IHW,OI->OHW".parse().unwrap(), f32::datum_type());
-    let y = model.wire_node("conv", einsum, &[x, weights]).unwrap();
-    model.select_output_outlets(&y).unwrap();
-    let input = Tensor::from_shape(&[4, 3, 3], &values(36, 2.0)).unwrap();
-    let (replaced, d) = both_ways_with(model, input, Kernels::RefsenseAll);
-    assert_eq!(replaced.pointwise, 0, "{replaced:?}");
-    assert!(d < 1e-6);
-    // HWC planes: another layout, tract's
-    let mut model = TypedModel::default();
-    let x = model.add_source("x", f32::fact([3, 3, 4])).unwrap();
-    let weights = model
-        .add_const("w", Tensor::from_shape(&[2, 4], &values(8, 1.0)).unwrap())
-        .unwrap();
-    let bias = model
-        .add_const(
-            "b",
-            Tensor::from_shape(&[1, 1, 2], &values(2, 9.0)).unwrap(),
-        )
-        .unwrap();
-    let einsum = EinSum::new("HWI,OI->HWO".parse().unwrap(), f32::datum_type());
-    let y = model.wire_node("conv", einsum, &[x, weights]).unwrap();
-    let y = model
-        .wire_node(
-            "conv.bias",
-            tract_onnx::tract_core::ops::math::add(),
-            &[y[0], bias],
-        )
-        .unwrap();
-    model.select_output_outlets(&y).unwrap();
-    let input = Tensor::from_shape(&[3, 3, 4], &values(36, 2.0)).unwrap();
-    let (replaced, d) = both_ways_with(model, input, Kernels::RefsenseAll);
-    assert_eq!(replaced.pointwise, 0, "{replaced:?}");
-    assert!(d < 1e-6);
 }
 
 #[test]
