@@ -99,7 +99,6 @@ fn add_ms(base_ns: u64, offset_ms: i32) -> u64 {
 mod tests {
     use super::*;
 
-    /// One millisecond in nanoseconds (the tests' time unit).
     use crate::time::NS_PER_MS;
 
     #[test]

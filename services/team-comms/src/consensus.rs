@@ -243,7 +243,6 @@ pub fn bit(p: u8) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    /// One millisecond in nanoseconds (the tests' time unit).
     use crate::time::NS_PER_MS;
 
     fn det(player: u8, t_ms: u64, confidence: f32, voted: u8, used: u8) -> WhistleDetection {
