@@ -61,7 +61,11 @@ fn settles_to(
     rss_tolerance_kib: u64,
 ) -> Result<ProcSample, ProcSample> {
     let mut last = ProcSample::default();
-    wait_for(Duration::from_secs(3), || {
+    // A survivor lets go of a dead peer's segment only after the supervisor has cleaned up the
+    // dead node and the survivor's next connection update has run; on a loaded CI machine that
+    // took more than 3 s (team-comms fds 86 -> 88, shm maps 19 -> 20 at 3 s, 2026-12-21). A leak
+    // never settles, so the longer wait hides none.
+    wait_for(Duration::from_secs(10), || {
         last = proc_sample(pid)?;
         (last.fds <= before.fds
             && last.shm_maps <= before.shm_maps
