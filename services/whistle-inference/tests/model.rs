@@ -190,8 +190,8 @@ fn models_that_break_the_io_contract_are_rejected_at_load() {
     }
 }
 
-/// Which engine runs which batch: forced by `REFSENSE_WHISTLE_ENGINE`, else the direct one for
-/// the shipped model's channel batches on every CPU (on CPUs with FMA not for single frames).
+/// Which engine runs when `REFSENSE_WHISTLE_ENGINE` does not force one: tract on CPUs with FMA,
+/// the direct one without (the NAO), for every batch size.
 #[test]
 fn the_engine_follows_the_rule() {
     use whistle_inference::model::{Engine, cpu_has_fma};

@@ -20,7 +20,7 @@ fn dims_of(t: &pb::TensorProto) -> anyhow::Result<Vec<usize>> {
         .collect()
 }
 
-pub(super) fn load_const(t: &pb::TensorProto) -> anyhow::Result<Const> {
+fn load_const(t: &pb::TensorProto) -> anyhow::Result<Const> {
     let dims = dims_of(t)?;
     let n: usize = dims.iter().product();
     match t.data_type {
@@ -52,11 +52,11 @@ pub(super) fn load_const(t: &pb::TensorProto) -> anyhow::Result<Const> {
     }
 }
 
-pub(super) fn attr<'a>(node: &'a pb::NodeProto, name: &str) -> Option<&'a pb::AttributeProto> {
+fn attr<'a>(node: &'a pb::NodeProto, name: &str) -> Option<&'a pb::AttributeProto> {
     node.attribute.iter().find(|a| a.name == name)
 }
 
-pub(super) fn ints_attr(node: &pb::NodeProto, name: &str) -> Option<Vec<i64>> {
+fn ints_attr(node: &pb::NodeProto, name: &str) -> Option<Vec<i64>> {
     attr(node, name).map(|a| a.ints.clone())
 }
 
@@ -120,7 +120,7 @@ impl Graph {
 }
 
 /// Builds the steps of a graph: values by name, shapes followed through every op.
-pub(super) struct Builder {
+struct Builder {
     consts: HashMap<String, Const>,
     values: HashMap<String, Value>,
     buf_lens: Vec<usize>,
@@ -476,7 +476,7 @@ fn input(n: &pb::NodeProto, i: usize) -> &str {
 /// Replaces every `Relu(x) + (Exp(Clip(x, max = 0)) - 1)` (either order of the sum) by one
 /// `Elu` step on `x`: one pass instead of five, and `exp` only where it matters. The steps
 /// that made the parts stay until [`drop_dead`].
-pub(super) fn fuse_elu(mut steps: Vec<Step>) -> Vec<Step> {
+fn fuse_elu(mut steps: Vec<Step>) -> Vec<Step> {
     let unary_of = |steps: &[Step], buf: usize| {
         steps.iter().find_map(|s| match *s {
             Step::Unary { src, dst, op } if dst == buf => Some((src, op)),
@@ -514,7 +514,7 @@ pub(super) fn fuse_elu(mut steps: Vec<Step>) -> Vec<Step> {
 }
 
 /// Keeps only the steps the output depends on.
-pub(super) fn drop_dead(steps: Vec<Step>, output: usize) -> Vec<Step> {
+fn drop_dead(steps: Vec<Step>, output: usize) -> Vec<Step> {
     let mut live = std::collections::HashSet::from([output]);
     let mut keep = vec![false; steps.len()];
     for (i, s) in steps.iter().enumerate().rev() {

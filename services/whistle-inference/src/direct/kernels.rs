@@ -123,7 +123,7 @@ fn binary(bufs: &mut [Vec<V>], a: usize, b: usize, dst: usize, f: impl Fn(V, V) 
 
 /// `p + q`, lane by lane (SSE on x86-64).
 #[inline(always)]
-pub(super) fn add(p: V, q: V) -> V {
+fn add(p: V, q: V) -> V {
     #[cfg(target_arch = "x86_64")]
     return sse::add(p, q);
     #[cfg(not(target_arch = "x86_64"))]
@@ -132,7 +132,7 @@ pub(super) fn add(p: V, q: V) -> V {
 
 /// `p - q`, lane by lane (SSE on x86-64).
 #[inline(always)]
-pub(super) fn sub(p: V, q: V) -> V {
+fn sub(p: V, q: V) -> V {
     #[cfg(target_arch = "x86_64")]
     return sse::sub(p, q);
     #[cfg(not(target_arch = "x86_64"))]
@@ -144,7 +144,7 @@ pub(super) fn sub(p: V, q: V) -> V {
 /// them), in a fraction of the instructions: the compiler left those per-lane loops, with
 /// `f32::max`'s NaN rule and `clamp`'s checks, at ~59 instructions for one vector ELU.
 #[cfg(target_arch = "x86_64")]
-pub(super) mod sse {
+mod sse {
     use super::V;
     use core::arch::x86_64::{
         __m128, _mm_add_epi32, _mm_add_ps, _mm_castps_si128, _mm_castsi128_ps, _mm_load_ps,
@@ -389,7 +389,7 @@ impl ConvBlock<'_> {
     /// accumulators. Here the inner loop is a load per input value and a load-multiply-add per
     /// weight, nothing else.
     #[cfg(target_arch = "x86_64")]
-    pub(super) fn run_sse(&self, y: &mut [V]) {
+    fn run_sse(&self, y: &mut [V]) {
         use core::arch::x86_64::{_mm_add_ps, _mm_load_ps, _mm_mul_ps, _mm_set1_ps, _mm_store_ps};
         let (k, len_in, cin) = (self.k, self.len_in, self.cin);
         let len_out = len_in - k + 1;
@@ -429,7 +429,7 @@ impl ConvBlock<'_> {
 }
 
 /// The constants of [`exp`] (and of its SSE form).
-pub(super) mod exp_consts {
+mod exp_consts {
     pub const LO: f32 = -87.0;
     pub const HI: f32 = 88.0;
     pub const LOG2E: f32 = std::f32::consts::LOG2_E;

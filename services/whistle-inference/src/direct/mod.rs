@@ -87,7 +87,7 @@ enum Unary {
     /// `c - x`.
     ScalarMinus(f32),
     /// `x` for `x > 0`, else `e^x - 1`: what the exporter writes as
-    /// `Relu(x) + (Exp(Clip(x, max = 0)) - 1)`, fused by [`fuse_elu`].
+    /// `Relu(x) + (Exp(Clip(x, max = 0)) - 1)`, fused by `build::fuse_elu`.
     Elu,
 }
 
@@ -111,7 +111,7 @@ enum Step {
         stride: usize,
         len_out: usize,
     },
-    /// 1-D convolution, no padding, stride and dilation 1; `w` and `b` from [`pack_conv`].
+    /// 1-D convolution, no padding, stride and dilation 1; `w` and `b` from [`kernels::pack_conv`].
     Conv {
         src: usize,
         dst: usize,
@@ -174,9 +174,12 @@ impl DirectModel {
             .proto_model_for_path(path)
             .with_context(|| format!("{}: reading the ONNX graph", path.display()))?;
         let graph = proto.graph.as_ref().context("no graph")?;
-        let graph = build::Graph::read(graph, input_len)?;
-        let (input, output) = (graph.input, graph.output);
-        let steps = graph.steps;
+        let build::Graph {
+            buf_lens,
+            steps,
+            input,
+            output,
+        } = build::Graph::read(graph, input_len)?;
         let macs_per_frame = steps
             .iter()
             .map(|s| match *s {
@@ -196,11 +199,7 @@ impl DirectModel {
         Ok(DirectModel {
             macs_per_frame,
             steps,
-            bufs: graph
-                .buf_lens
-                .iter()
-                .map(|&n| vec![V::default(); n])
-                .collect(),
+            bufs: buf_lens.iter().map(|&n| vec![V::default(); n]).collect(),
             input_buf: input.buf,
             input_len,
             output_buf: output.buf,
@@ -261,6 +260,7 @@ impl Step {
         }
     }
 }
+
 #[cfg(test)]
 mod tests {
     use super::kernels::*;
