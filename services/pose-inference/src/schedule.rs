@@ -181,11 +181,12 @@ mod tests {
                 (0, 5),
                 (0, KICKING_TEAM_UNKNOWN),
                 (4, 5),
-                (4, 255),
-                (7, 255),
+                (4, KICKING_TEAM_UNKNOWN),
+                (7, KICKING_TEAM_UNKNOWN),
             ] {
                 s.decision(decision(state, set_play, team));
-                let want = state == GameState::Standby || (set_play != 0 && team == 255);
+                let want =
+                    state == GameState::Standby || (set_play != 0 && team == KICKING_TEAM_UNKNOWN);
                 assert_eq!(
                     s.watching().is_some(),
                     want,
