@@ -122,6 +122,8 @@ LD_LIBRARY_PATH="$B" "${QEMU[@]}" "$WORK/abi" || { echo "nao-check: the client l
 
 NATIVE_BIN="$B"
 EMU_BIN="$B"
+# the NAO's 1x1 convs (refsense's int16 kernels, picked there for want of FMA) natively too
+PAIR_POINTWISE=refsense
 # shellcheck source=lib/emulated-runs.sh
 source scripts/lib/emulated-runs.sh
 run_detect_pairs

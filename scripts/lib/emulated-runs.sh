@@ -52,7 +52,9 @@ run_pair() { # name tool args...: NATIVE_BIN/tool natively, EMU_BIN/tool under q
 
 run_detect_pairs() {
   run_pair whistle "${WH[@]}" "${WAVS[@]}"
-  run_pair pose "${PO[@]}" "${IMAGES[@]}"
+  # Both pose runs take the same 1x1-conv kernels: PAIR_POINTWISE (nao-check: refsense's
+  # int16 ones, what the NAO picks; natively `auto` would pick tract's f32 FMA kernels).
+  REFSENSE_POINTWISE="${PAIR_POINTWISE:-auto}" run_pair pose "${PO[@]}" "${IMAGES[@]}"
   python3 - "$WORK" <<'PY'
 import json, sys
 work = sys.argv[1]
@@ -106,14 +108,17 @@ count_insns() { # tool args... -> guest instructions executed by EMU_BIN/tool
 cost_report() { # label
   echo
   echo "== guest instructions under $1 (qemu exec trace)"
-  local w2 w4 p1 p3 LB=models/movenet/testdata/pose2sim_cam01_f010_lb192.png
+  local w2 w4 p1 p3 t1 t3 LB=models/movenet/testdata/pose2sim_cam01_f010_lb192.png
   w2=$(count_insns "${WH[@]}" "$WORK/whistle-2s.wav")
   w4=$(count_insns "${WH[@]}" "$WORK/whistle-4s.wav")
   p1=$(count_insns "${PO[@]}" "$LB")
   p3=$(count_insns "${PO[@]}" "$LB" "$LB" "$LB")
-  python3 - "$w2" "$w4" "$p1" "$p3" <<'PY'
+  # the same build with tract's matrix kernels for the 1x1 convs, for the side-by-side figure
+  t1=$(REFSENSE_POINTWISE=tract count_insns "${PO[@]}" "$LB")
+  t3=$(REFSENSE_POINTWISE=tract count_insns "${PO[@]}" "$LB" "$LB" "$LB")
+  python3 - "$w2" "$w4" "$p1" "$p3" "$t1" "$t3" <<'PY'
 import sys
-w2, w4, p1, p3 = map(int, sys.argv[1:])
+w2, w4, p1, p3, t1, t3 = map(int, sys.argv[1:])
 frames = 2.0 * 48000 / 512          # 2 s more audio = 187.5 more feature frames (hop 512)
 wf = (w4 - w2) / frames
 gf = (p3 - p1) / 2
@@ -121,5 +126,8 @@ print(f"whistle detect, 2 s: {w2:,} / 4 s: {w4:,} -> {wf:,.0f} instructions per 
       f"(WAV read + STFT of 4 channels + CKCNN on 4 channels + fusion)")
 print(f"pose detect, 1 image: {p1:,} / 3 images: {p3:,} -> {gf:,.0f} instructions per gesture frame "
       f"(192x192 PNG decode + letterbox + MoveNet + features + MLP)")
+tf = (t3 - t1) / 2
+print(f"  the same with tract's kernels for the 1x1 convs (REFSENSE_POINTWISE=tract): 1 image {t1:,} / "
+      f"3 images {t3:,} -> {tf:,.0f} per gesture frame; refsense's 1x1 convs take {gf / tf:.3f} of that")
 PY
 }

@@ -1,7 +1,9 @@
 //! Per-frame cost on one thread, in one run: crop + YUYV->RGB + letterbox, MoveNet, features,
 //! classifier, and the total; plus MoveNet's preparation on the whole letterboxed 640x480 frame
 //! vs the paper's referee region, and MoveNet / the total with tract's own kernels instead of
-//! refsense's (`kernels`), side by side in the same run. The frame is a real photo (pose2sim, scaled into a 640x480
+//! refsense's (`kernels`), and MoveNet with the NAO's int16 1x1 convs (`Kernels::RefsenseAll`;
+//! where the CPU has FMA, as here, the default leaves them to tract), side by side in the same
+//! run. The frame is a real photo (pose2sim, scaled into a 640x480
 //! NAO-sized YUYV frame).
 
 use std::hint::black_box;
@@ -39,7 +41,14 @@ fn bench(c: &mut Criterion) {
     let mut tract =
         PosePipeline::load_with(&repo(MOVENET_MODEL), &repo(GESTURE_MODEL), Kernels::Tract)
             .unwrap();
+    let mut int16 = PosePipeline::load_with(
+        &repo(MOVENET_MODEL),
+        &repo(GESTURE_MODEL),
+        Kernels::RefsenseAll,
+    )
+    .unwrap();
     eprintln!("refsense kernels for {}", p.movenet.replaced());
+    eprintln!("the NAO's kernels for {}", int16.movenet.replaced());
     let data = nao_frame();
     let frame = FrameView::new(PixelFormat::Yuyv, 640, 480, 1280, &data).unwrap();
     let paper = Roi::paper(640, 480);
@@ -72,6 +81,10 @@ fn bench(c: &mut Criterion) {
     tract.prepare(&frame, paper);
     g.bench_function("2b_movenet_tract_kernels", |b| {
         b.iter(|| black_box(tract.keypoints(&lb).unwrap()))
+    });
+    int16.prepare(&frame, paper);
+    g.bench_function("2c_movenet_int16_1x1_convs", |b| {
+        b.iter(|| black_box(int16.keypoints(&lb).unwrap()))
     });
     g.bench_function("3_features", |b| {
         b.iter(|| black_box(features::compute(black_box(&kp))))

@@ -1,8 +1,9 @@
 //! Where MoveNet's time goes in tract: runs the optimised plan N times on one letterboxed real
 //! frame and prints the time per op kind (median run, 1 thread), largest first.
 //!
-//! `cargo run --release -p pose-inference --example movenet_profile [N] [tract]`
-//! (`tract`: tract's own plan, without refsense's kernels)
+//! `cargo run --release -p pose-inference --example movenet_profile [N] [tract|all]`
+//! (`tract`: tract's own plan, without refsense's kernels; `all`: every refsense kernel,
+//! the 1x1 convs too, as on a CPU without FMA)
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -18,7 +19,8 @@ fn main() -> anyhow::Result<()> {
     let kernels = match std::env::args().nth(2).as_deref() {
         Some("tract") => Kernels::Tract,
         None | Some("refsense") => Kernels::Refsense,
-        Some(other) => anyhow::bail!("kernels: `tract` or `refsense`, not `{other}`"),
+        Some("all") => Kernels::RefsenseAll,
+        Some(other) => anyhow::bail!("kernels: `tract`, `refsense` or `all`, not `{other}`"),
     };
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let t_load = Instant::now();

@@ -112,3 +112,111 @@ fn sequence_mode_adds_the_frame_answer() {
     }
     assert_eq!(lines[4]["run_frames"], 5);
 }
+
+/// Every real image in the test data: the reference frames (whole and letterboxed) and the
+/// kick-in sequence.
+fn real_images() -> Vec<String> {
+    let mut all = Vec::new();
+    for dir in ["", "kick_in_cam02"] {
+        for e in std::fs::read_dir(testdata(dir)).unwrap() {
+            let path = e.unwrap().path();
+            let ext = path.extension().and_then(|e| e.to_str());
+            if matches!(ext, Some("png" | "jpg")) {
+                all.push(path.display().to_string());
+            }
+        }
+    }
+    all.sort();
+    all
+}
+
+/// `pose-inference detect` with the 1x1 convs' kernels chosen by `REFSENSE_POINTWISE`.
+fn detect_with(pointwise: &str, args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_pose-inference"))
+        .env("REFSENSE_POINTWISE", pointwise)
+        .arg("detect")
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn json_lines(out: &std::process::Output) -> Vec<Value> {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+/// A keypoint's distance between two answers, in pixels of MoveNet's 192x192 input (the image
+/// pixels over the region's scale into it).
+fn keypoint_px(a: &Value, b: &Value, k: usize) -> f64 {
+    let roi = a["roi"].as_array().unwrap();
+    let side = roi[2].as_f64().unwrap().max(roi[3].as_f64().unwrap());
+    let xy = |v: &Value, i: usize| v["keypoints"][k][i].as_f64().unwrap();
+    (xy(a, 0) - xy(b, 0)).hypot(xy(a, 1) - xy(b, 1)) * 192.0 / side
+}
+
+#[test]
+fn int16_one_by_one_convs_give_tracts_gestures_on_every_real_frame() {
+    // The NAO's path (refsense's 16-bit 1x1 convs) against tract's f32 kernels, on every real
+    // image there is: the same gesture and region for each, keypoints within issue #15's mean
+    // of 1 px at 192x192, and the same answers of the temporal rule over the kick-in sequence.
+    let images = real_images();
+    assert!(images.len() >= 25, "{images:?}");
+    let args: Vec<&str> = images.iter().map(String::as_str).collect();
+    let ours = json_lines(&detect_with("refsense", &args));
+    let tracts = json_lines(&detect_with("tract", &args));
+    assert_eq!(ours.len(), images.len());
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for (a, b) in ours.iter().zip(&tracts) {
+        assert_eq!(a["file"], b["file"]);
+        assert_eq!(a["gesture"], b["gesture"], "{}", a["file"]);
+        assert_eq!(a["roi"], b["roi"], "{}", a["file"]);
+        let p = (a["probability"].as_f64().unwrap() - b["probability"].as_f64().unwrap()).abs();
+        assert!(p < 0.05, "{}: probability {p}", a["file"]);
+        for k in 0..17 {
+            sum += keypoint_px(a, b, k);
+            n += 1;
+        }
+    }
+    let mean = sum / n as f64;
+    eprintln!(
+        "{} real images: keypoints {mean:.3} px apart on average",
+        images.len()
+    );
+    assert!(mean <= 1.0, "mean keypoint difference {mean:.3} px");
+
+    let mut seq: Vec<&str> = args
+        .iter()
+        .copied()
+        .filter(|a| a.contains("kick_in"))
+        .collect();
+    seq.insert(0, "--sequence");
+    let gestures = |out: &std::process::Output| -> Vec<Value> {
+        json_lines(out)
+            .iter()
+            .map(|l| serde_json::json!([l["gesture"], l["frame_gesture"]]))
+            .collect()
+    };
+    assert_eq!(
+        gestures(&detect_with("refsense", &seq)),
+        gestures(&detect_with("tract", &seq))
+    );
+}
+
+#[test]
+fn the_1x1_conv_override_refuses_an_unknown_value() {
+    let bad = detect_with("fast", &[&testdata("pose2sim_cam01_f010_lb192.png")]);
+    assert!(!bad.status.success());
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        stderr.contains("REFSENSE_POINTWISE=\"fast\"")
+            && stderr.contains("auto, refsense or tract"),
+        "{stderr}"
+    );
+}

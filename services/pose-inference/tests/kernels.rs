@@ -6,55 +6,109 @@ mod common;
 use common::{max_abs, repo};
 use pose_inference::frame::INPUT_BYTES;
 use pose_inference::kernels::{Kernels, Replaced, optimize};
-use pose_inference::movenet::MoveNet;
+use pose_inference::movenet::{MoveNet, RawKeypoints};
 use pose_inference::{MOVENET_MODEL, load_image};
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::ops::change_axes::wire_with_rank_broadcast;
 use tract_onnx::tract_core::ops::cnn::{Conv, KernelFormat, PaddingSpec, PoolSpec};
+use tract_onnx::tract_core::ops::einsum::EinSum;
 use tract_onnx::tract_core::ops::math::{max, min};
 use tract_onnx::tract_core::ops::nn::{
     CoordTransformer, DataFormat, Interpolator, Nearest, Resize,
 };
 
+const FRAMES: [&str; 4] = [
+    "astronaut_lb192.png",
+    "pose2sim_cam01_f010_lb192.png",
+    "pose2sim_cam01_f050_lb192.png",
+    "pose2sim_cam01_f090_lb192.png",
+];
+
+/// MoveNet with `kernels` and tract's own plan on the real reference frames, keypoints side by
+/// side (ours, tract's) per frame.
+fn movenet_both_ways(kernels: Kernels, expected: Replaced) -> Vec<(RawKeypoints, RawKeypoints)> {
+    let model = repo().join(MOVENET_MODEL);
+    let mut ours = MoveNet::load_with(&model, kernels).unwrap();
+    let mut tract = MoveNet::load_with(&model, Kernels::Tract).unwrap();
+    assert_eq!(ours.replaced(), expected);
+    assert_eq!(tract.replaced(), Replaced::default());
+    FRAMES
+        .iter()
+        .map(|name| {
+            let rgb = load_image(&repo().join("models/movenet/testdata").join(name)).unwrap();
+            let input: &[u8; INPUT_BYTES] = rgb.as_raw().as_slice().try_into().unwrap();
+            (ours.infer(input).unwrap(), tract.infer(input).unwrap())
+        })
+        .collect()
+}
+
+/// The max abs difference of the keypoints (normalised coordinates and scores) over the frames.
+fn movenet_against_tract(kernels: Kernels, expected: Replaced) -> f32 {
+    let mut worst = 0.0f32;
+    for (name, (a, b)) in FRAMES.iter().zip(movenet_both_ways(kernels, expected)) {
+        let d = max_abs(a.as_flattened(), b.as_flattened());
+        eprintln!("{name}: {kernels:?} kernels vs tract's max abs diff {d:.2e}");
+        worst = worst.max(d);
+    }
+    worst
+}
+
+/// Every depthwise conv and resize of MoveNet, and the clamps that follow 17 of the convs (the
+/// other 7 convs feed their 1x1 projection directly).
+const DEPTHWISE_AND_RESIZES: Replaced = Replaced {
+    uniform_consts: 2,
+    depthwise: 24,
+    clamps: 17,
+    resizes: 3,
+    pointwise: 0,
+};
+
 #[test]
 fn movenet_with_refsense_kernels_gives_tracts_keypoints_on_real_frames() {
-    let model = repo().join(MOVENET_MODEL);
-    let mut ours = MoveNet::load_with(&model, Kernels::Refsense).unwrap();
-    let mut tract = MoveNet::load_with(&model, Kernels::Tract).unwrap();
-    // every depthwise conv and resize of MoveNet, and the clamps that follow 17 of the convs
-    // (the other 7 convs feed their 1x1 projection directly)
-    assert_eq!(
-        ours.replaced(),
-        Replaced {
-            uniform_consts: 2,
-            depthwise: 24,
-            clamps: 17,
-            resizes: 3
-        }
-    );
-    assert_eq!(tract.replaced(), Replaced::default());
-    let frames = [
-        "astronaut_lb192.png",
-        "pose2sim_cam01_f010_lb192.png",
-        "pose2sim_cam01_f050_lb192.png",
-        "pose2sim_cam01_f090_lb192.png",
-    ];
-    for name in frames {
-        let rgb = load_image(&repo().join("models/movenet/testdata").join(name)).unwrap();
-        let input: &[u8; INPUT_BYTES] = rgb.as_raw().as_slice().try_into().unwrap();
-        let flat = |net: &mut MoveNet| -> Vec<f32> {
-            net.infer(input)
-                .unwrap()
-                .iter()
-                .flatten()
-                .copied()
-                .collect()
-        };
-        let (a, b) = (flat(&mut ours), flat(&mut tract));
-        let d = max_abs(&a, &b);
-        eprintln!("{name}: refsense kernels vs tract's max abs diff {d:.2e}");
-        assert!(d < 1e-4, "{name}: {d}");
+    // The 1x1 convs are refsense's only where tract's matrix kernels lack FMA; this test's
+    // CPUs have it.
+    let d = movenet_against_tract(Kernels::Refsense, DEPTHWISE_AND_RESIZES);
+    assert!(d < 1e-4, "{d}");
+}
+
+#[test]
+fn movenet_with_every_refsense_kernel_finds_tracts_keypoints_within_a_pixel() {
+    // What the NAO runs: the 1x1 convs too, in 16-bit integers (48 of MoveNet's 50 matrix
+    // products; the first conv, a 3x3, and the one-channel centre head stay tract's). Reduced precision moves a keypoint by hundredths of a pixel, except where
+    // two heatmap cells nearly tie and the other one wins: then by a cell (4 px) or more, and
+    // the score is the other cell's. Issue #15's bound: a mean error <= 1 px at 192x192.
+    let all = Replaced {
+        pointwise: 48,
+        ..DEPTHWISE_AND_RESIZES
+    };
+    let (mut sum, mut n, mut within) = (0.0f64, 0usize, 0usize);
+    for (name, (a, b)) in FRAMES
+        .iter()
+        .zip(movenet_both_ways(Kernels::RefsenseAll, all))
+    {
+        let px: Vec<f64> = a
+            .iter()
+            .zip(&b)
+            .map(|(p, q)| f64::from((p[0] - q[0]).hypot(p[1] - q[1])) * 192.0)
+            .collect();
+        let worst = px.iter().copied().fold(0.0, f64::max);
+        eprintln!(
+            "{name}: int16 1x1 convs vs tract's, keypoints off by {:.3} px mean, {worst:.3} px \
+             at most",
+            px.iter().sum::<f64>() / 17.0
+        );
+        sum += px.iter().sum::<f64>();
+        n += px.len();
+        within += px.iter().filter(|&&d| d < 0.2).count();
     }
+    let mean = sum / n as f64;
+    eprintln!("all frames: {mean:.3} px mean; {within} of {n} keypoints within 0.2 px");
+    assert!(mean <= 1.0, "mean keypoint error {mean:.3} px");
+    // the near ties are the exception: nearly every keypoint stays where tract's is
+    assert!(
+        within * 100 >= n * 90,
+        "{within} of {n} keypoints within 0.2 px"
+    );
 }
 
 fn values(n: usize, seed: f32) -> Vec<f32> {
@@ -65,9 +119,15 @@ fn values(n: usize, seed: f32) -> Vec<f32> {
 
 /// Runs `model` optimised both ways on `input`; returns what was replaced and the max abs diff.
 fn both_ways(model: TypedModel, input: Tensor) -> (Replaced, f32) {
+    let (replaced, d, _) = both_ways_with(model, input, Kernels::Refsense);
+    (replaced, d)
+}
+
+/// [`both_ways`] with refsense's `kernels`, and the largest magnitude of tract's output.
+fn both_ways_with(model: TypedModel, input: Tensor, kernels: Kernels) -> (Replaced, f32, f32) {
     let (tract, none) = optimize(model.clone(), Kernels::Tract).unwrap();
     assert_eq!(none, Replaced::default());
-    let (ours, replaced) = optimize(model, Kernels::Refsense).unwrap();
+    let (ours, replaced) = optimize(model, kernels).unwrap();
     let run = |m: TypedModel| {
         let out = m
             .into_runnable()
@@ -82,7 +142,8 @@ fn both_ways(model: TypedModel, input: Tensor) -> (Replaced, f32) {
             .collect::<Vec<f32>>()
     };
     let (a, b) = (run(ours), run(tract));
-    (replaced, max_abs(&a, &b))
+    let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    (replaced, max_abs(&a, &b), scale)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -168,6 +229,160 @@ fn depthwise_convs_built_from_tracts_conv_op_give_tracts_answers() {
         }
     }
     assert_eq!(n, 96);
+}
+
+/// A 1x1 conv as MoveNet's decluttered graph has it: tract's `EinSum` with `axes` (input
+/// `IHW` or `NIHW`, weights `OI`, output `OHW`, `NOHW` or `NHWO`), its bias add, the block
+/// input added back (when `residual`: input and output alike), and a ReLU6.
+fn pointwise_model(
+    axes: &str,
+    k: usize,
+    o: usize,
+    [h, w]: [usize; 2],
+    residual: bool,
+    relu6: bool,
+) -> (TypedModel, Tensor) {
+    let (inputs, output) = axes.split_once(",OI->").unwrap();
+    let x_shape = match inputs {
+        "IHW" => vec![k, h, w],
+        "NIHW" => vec![1, k, h, w],
+        "NHWI" => vec![1, h, w, k],
+        other => panic!("input axes {other}"),
+    };
+    let (y_shape, bias_shape) = match output {
+        "OHW" => (vec![o, h, w], vec![o, 1, 1]),
+        "NOHW" => (vec![1, o, h, w], vec![1, o, 1, 1]),
+        "NHWO" => (vec![1, h, w, o], vec![1, 1, 1, o]),
+        other => panic!("output axes {other}"),
+    };
+    let mut model = TypedModel::default();
+    let x = model.add_source("x", f32::fact(&x_shape)).unwrap();
+    let weights = model
+        .add_const(
+            "w",
+            Tensor::from_shape(&[o, k], &values(o * k, 5.0)).unwrap(),
+        )
+        .unwrap();
+    let bias = model
+        .add_const(
+            "b",
+            Tensor::from_shape(&bias_shape, &values(o, 9.0)).unwrap(),
+        )
+        .unwrap();
+    let einsum = EinSum::new(axes.parse().unwrap(), f32::datum_type());
+    let mut y = model.wire_node("conv", einsum, &[x, weights]).unwrap();
+    y = model
+        .wire_node(
+            "conv.bias",
+            tract_onnx::tract_core::ops::math::add(),
+            &[y[0], bias],
+        )
+        .unwrap();
+    if residual {
+        assert_eq!(x_shape, y_shape);
+        y = model
+            .wire_node("add", tract_onnx::tract_core::ops::math::add(), &[y[0], x])
+            .unwrap();
+    }
+    if relu6 {
+        let one = |v: f32| Tensor::from_shape(&vec![1; y_shape.len()], &[v]).unwrap();
+        let lo = model.add_const("lo", one(0.0)).unwrap();
+        let hi = model.add_const("hi", one(6.0)).unwrap();
+        y = model.wire_node("relu6.max", max(), &[y[0], lo]).unwrap();
+        y = model.wire_node("relu6.min", min(), &[y[0], hi]).unwrap();
+    }
+    model.select_output_outlets(&y).unwrap();
+    let input = Tensor::from_shape(&x_shape, &values(k * h * w, 2.0)).unwrap();
+    (model, input)
+}
+
+#[test]
+fn one_by_one_convs_built_from_tracts_einsum_give_tracts_answers() {
+    let mut n = 0;
+    for axes in [
+        "IHW,OI->OHW",
+        "NIHW,OI->NOHW",
+        "IHW,OI->NOHW",
+        "IHW,OI->NHWO",
+        "NHWI,OI->OHW",
+    ] {
+        for (k, o) in [
+            (16, 96),
+            (96, 24),
+            (24, 24),
+            (144, 32),
+            (5, 7),
+            (1, 1),
+            (32, 32),
+            (96, 17),
+        ] {
+            for hw in [[12, 12], [7, 9], [1, 3], [24, 24]] {
+                let alike = k == o && axes.starts_with('N') == axes.contains("->N");
+                for residual in [false, true].into_iter().filter(|r| !r || alike) {
+                    for relu6 in [false, true] {
+                        let what =
+                            format!("{axes} {k}->{o} {hw:?} residual {residual} relu6 {relu6}");
+                        let (model, input) = pointwise_model(axes, k, o, hw, residual, relu6);
+                        let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
+                        assert_eq!(replaced.pointwise, 1, "{what}: {replaced:?}");
+                        // 16-bit integers: within 1e-4 of the largest sum there could be (k
+                        // products of weights and inputs up to 3); a bias, residual, clamp or
+                        // layout wired wrong is off by the values themselves. The kernel's own
+                        // tests check its rounding bound exactly.
+                        let tol = 1e-4 * k as f32 * 9.0;
+                        assert!(d <= tol, "{what}: max abs diff {d}, tolerance {tol}");
+                        n += 1;
+                    }
+                }
+            }
+        }
+    }
+    // 5 layouts x 8 conv shapes x 4 sizes x 2 clamps, and the residual for the 3 square convs
+    // where input and output are alike (OHW from IHW, NOHW from NIHW)
+    assert_eq!(n, 5 * 8 * 4 * 2 + 2 * 3 * 4 * 2);
+}
+
+#[test]
+fn a_one_by_one_conv_without_its_bias_or_in_another_layout_stays_tracts() {
+    // without the bias add the pattern is not MoveNet's: left alone
+    let mut model = TypedModel::default();
+    let x = model.add_source("x", f32::fact([4, 3, 3])).unwrap();
+    let weights = model
+        .add_const("w", Tensor::from_shape(&[2, 4], &values(8, 1.0)).unwrap())
+        .unwrap();
+    let einsum = EinSum::new("IHW,OI->OHW".parse().unwrap(), f32::datum_type());
+    let y = model.wire_node("conv", einsum, &[x, weights]).unwrap();
+    model.select_output_outlets(&y).unwrap();
+    let input = Tensor::from_shape(&[4, 3, 3], &values(36, 2.0)).unwrap();
+    let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
+    assert_eq!(replaced.pointwise, 0, "{replaced:?}");
+    assert!(d < 1e-6);
+    // HWC planes: another layout, tract's
+    let mut model = TypedModel::default();
+    let x = model.add_source("x", f32::fact([3, 3, 4])).unwrap();
+    let weights = model
+        .add_const("w", Tensor::from_shape(&[2, 4], &values(8, 1.0)).unwrap())
+        .unwrap();
+    let bias = model
+        .add_const(
+            "b",
+            Tensor::from_shape(&[1, 1, 2], &values(2, 9.0)).unwrap(),
+        )
+        .unwrap();
+    let einsum = EinSum::new("HWI,OI->HWO".parse().unwrap(), f32::datum_type());
+    let y = model.wire_node("conv", einsum, &[x, weights]).unwrap();
+    let y = model
+        .wire_node(
+            "conv.bias",
+            tract_onnx::tract_core::ops::math::add(),
+            &[y[0], bias],
+        )
+        .unwrap();
+    model.select_output_outlets(&y).unwrap();
+    let input = Tensor::from_shape(&[3, 3, 4], &values(36, 2.0)).unwrap();
+    let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
+    assert_eq!(replaced.pointwise, 0, "{replaced:?}");
+    assert!(d < 1e-6);
 }
 
 #[test]

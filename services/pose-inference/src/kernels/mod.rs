@@ -4,22 +4,31 @@
 //! - every 3x3 depthwise conv, with the ReLU6 clamp that follows it fused in
 //!   ([`depthwise::Depthwise3x3`]; tract runs the clamp as a separate pass over the tensor);
 //! - the FPN's 2x bilinear `Resize` ([`resize::Bilinear2x`]);
+//! - on a CPU without FMA (the NAO), every 1x1 conv over CHW planes with the bias, residual
+//!   add and clamp that follow it, in 16-bit integers ([`pointwise::Pointwise`]: SSE2's
+//!   `pmaddwd` does 8 multiply-adds an instruction; tract's generic f32 matrix kernels there
+//!   need about one instruction per multiply-add). Reduced precision: keypoints move by
+//!   hundredths of a pixel except at near-ties of two heatmap cells (`tests/kernels.rs`);
+//!   `REFSENSE_POINTWISE=tract` keeps tract's f32 kernels;
 //! - a binary op's constant operand whose values are all equal becomes a one-element constant,
 //!   so tract runs it as a by-scalar op: MoveNet's input scaling `x * [1/127.5; 3]` went
 //!   through tract's generic broadcasting path at 1 ms a frame.
 //!
-//! Everything else stays tract's. The replacement is a graph rewrite of the plan tract has
-//! already optimised, so layouts are settled: each node is replaced only if its facts match
-//! what the kernel computes, and left as it is otherwise. [`optimize`] returns what it replaced,
+//! Everything else stays tract's. The depthwise and resize replacements rewrite the plan tract
+//! has already optimised, so layouts are settled; the 1x1 convs are replaced in the decluttered
+//! model, before tract turns them into matrix products. Each node is replaced only if its facts
+//! match what the kernel computes, and left as it is otherwise. [`optimize`] returns what it replaced,
 //! and the tests compare the whole plan against tract's own on real frames.
 
 pub mod depthwise;
+pub mod pointwise;
 pub mod resize;
 
 // One rewrite pass per file, the graph questions they share, and the kernel ops' helpers.
 mod depthwise_pass;
 mod graph;
 mod op;
+mod pointwise_pass;
 mod resize_pass;
 mod uniform_consts;
 
@@ -27,15 +36,20 @@ use tract_onnx::prelude::*;
 
 use depthwise_pass::{depthwise_convs, replace_depthwise};
 use op::{eval_f32, f32_output_fact};
+use pointwise_pass::replace_pointwise;
 use resize_pass::replace_resizes;
 use uniform_consts::scalarise_uniform_consts;
 
 /// Which kernels a plan runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Kernels {
-    /// tract's plan with refsense's kernels where they apply (the default).
+    /// tract's plan with refsense's kernels where they apply and pay: the 1x1 convs only on
+    /// a CPU without FMA (the default).
     #[default]
     Refsense,
+    /// Every refsense kernel, whatever the CPU (for tests and for measuring the NAO's path on
+    /// another machine).
+    RefsenseAll,
     /// tract's optimised plan as it is (for comparison).
     Tract,
 }
@@ -48,14 +62,17 @@ pub struct Replaced {
     /// clamps fused into a depthwise conv
     pub clamps: usize,
     pub resizes: usize,
+    /// 1x1 convs (with their bias, residual add and clamp)
+    pub pointwise: usize,
 }
 
 impl std::fmt::Display for Replaced {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "{} depthwise convs ({} with their clamp), {} resizes, {} uniform constants",
-            self.depthwise, self.clamps, self.resizes, self.uniform_consts
+            "{} depthwise convs ({} with their clamp), {} 1x1 convs, {} resizes, {} uniform \
+             constants",
+            self.depthwise, self.clamps, self.pointwise, self.resizes, self.uniform_consts
         )
     }
 }
@@ -73,8 +90,40 @@ pub fn optimize(mut model: TypedModel, kernels: Kernels) -> TractResult<(TypedMo
         model.declutter()?;
     }
     let convs = depthwise_convs(&model)?;
+    if pointwise_wanted(kernels)? {
+        replaced.pointwise = replace_pointwise(&mut model)?;
+    }
     model.optimize()?;
     replaced.depthwise = replace_depthwise(&mut model, &convs, &mut replaced.clamps)?;
     replaced.resizes = replace_resizes(&mut model)?;
     Ok((model.into_compact()?, replaced))
+}
+
+/// Overrides where the 1x1 convs run: `auto` (the default: refsense's without FMA, tract's
+/// with it, or refsense's with [`Kernels::RefsenseAll`]), `refsense` or `tract`. For measuring
+/// both on one build (`scripts/nao-check.sh --cost`).
+pub const POINTWISE_ENV: &str = "REFSENSE_POINTWISE";
+
+fn pointwise_wanted(kernels: Kernels) -> TractResult<bool> {
+    let wanted = std::env::var(POINTWISE_ENV).unwrap_or_else(|_| "auto".into());
+    Ok(match wanted.as_str() {
+        "auto" => kernels == Kernels::RefsenseAll || !has_fma(),
+        "refsense" => true,
+        "tract" => false,
+        other => tract_onnx::tract_core::internal::bail!(
+            "{POINTWISE_ENV}={other:?}: expected auto, refsense or tract"
+        ),
+    })
+}
+
+/// Whether tract's matrix kernels have FMA here (x86-64 with FMA, and arm64's NEON).
+fn has_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        true
+    }
 }

@@ -1,0 +1,150 @@
+//! Rewrite pass, on the decluttered model: every 1x1 conv over CHW planes (tract's
+//! `EinSum IHW,OI->OHW` with constant weights; also with a batch axis of 1 on the input or the
+//! output, with the output channels last, `IHW,OI->NHWO`, as MoveNet's FPN and heads have it,
+//! or the input's, `NHWI,OI->OHW`, as its first block has it), with the bias add, residual add and ReLU6 clamp that follow it, becomes one
+//! [`Pointwise`]. Done before tract's optimisation, which
+//! would turn the conv into a packing pass and a matrix product.
+
+use tract_onnx::prelude::*;
+use tract_onnx::tract_core::ops::binary::{BinMiniOp, TypedBinOp};
+use tract_onnx::tract_core::ops::einsum::EinSum;
+use tract_onnx::tract_core::ops::math::{Add, Max, Min};
+
+use super::graph::{const_of, scalar_const};
+use super::pointwise::Pointwise;
+
+/// The node consuming `outlet`, and the input slot it reads it at, if it is the only one and
+/// `outlet` is not a model output.
+fn sole_consumer(model: &TypedModel, outlet: OutletId) -> Option<(&TypedNode, usize)> {
+    let succs = model.outlet_successors(outlet);
+    if succs.len() != 1 || model.outputs.contains(&outlet) {
+        return None;
+    }
+    Some((model.node(succs[0].node), succs[0].slot))
+}
+
+fn bin_op<T: BinMiniOp>(node: &TypedNode) -> Option<&TypedNode> {
+    let op = node.op_as::<TypedBinOp>()?;
+    (op.0.is::<T>() && op.1.is_none() && node.inputs.len() == 2).then_some(node)
+}
+
+/// What follows one conv: the bias, the residual input, the clamp, and the node whose output
+/// the fused op replaces.
+struct Tail {
+    bias: Vec<f32>,
+    residual: Option<OutletId>,
+    clamp: Option<(f32, f32)>,
+    last: usize,
+}
+
+/// The bias add that must follow the conv at `conv`, then optionally a residual add and a
+/// `max` then `min` by constants.
+fn tail(model: &TypedModel, conv: usize, o: usize, out_shape: &[usize]) -> Option<Tail> {
+    let (add, slot) = sole_consumer(model, OutletId::new(conv, 0))?;
+    let add = bin_op::<Add>(add)?;
+    let bias = const_of(model, add.inputs[1 - slot])?;
+    let bias = bias
+        .try_as_plain_ram()
+        .ok()?
+        .as_slice::<f32>()
+        .ok()?
+        .to_vec();
+    if bias.len() != o || add.outputs[0].fact.shape.as_concrete()? != out_shape {
+        return None;
+    }
+    let mut t = Tail {
+        bias,
+        residual: None,
+        clamp: None,
+        last: add.id,
+    };
+    if let Some((next, slot)) = sole_consumer(model, OutletId::new(t.last, 0))
+        && let Some(next) = bin_op::<Add>(next)
+    {
+        let other = next.inputs[1 - slot];
+        let same_shape = model.outlet_fact(other).ok()?.shape.as_concrete() == Some(out_shape)
+            && next.outputs[0].fact.shape.as_concrete() == Some(out_shape);
+        if const_of(model, other).is_none() && same_shape {
+            t.residual = Some(other);
+            t.last = next.id;
+        }
+    }
+    if let Some((max, 0)) = sole_consumer(model, OutletId::new(t.last, 0))
+        && let Some(max) = bin_op::<Max>(max)
+        && let Some(lo) = scalar_const(model, max.inputs[1])
+        && let Some((min, 0)) = sole_consumer(model, OutletId::new(max.id, 0))
+        && let Some(min) = bin_op::<Min>(min)
+        && let Some(hi) = scalar_const(model, min.inputs[1])
+    {
+        t.clamp = Some((lo, hi));
+        t.last = min.id;
+    }
+    Some(t)
+}
+
+pub(super) fn replace_pointwise(model: &mut TypedModel) -> TractResult<usize> {
+    let mut n = 0;
+    for id in model.eval_order()? {
+        let node = model.node(id);
+        let Some(einsum) = node.op_as::<EinSum>() else {
+            continue;
+        };
+        if einsum.q_params.is_some()
+            || einsum.operating_dt != f32::datum_type()
+            || node.inputs.len() != 2
+        {
+            continue;
+        }
+        let axes = einsum.axes.to_string();
+        let Some((input, output)) = axes.split_once(",OI->") else {
+            continue;
+        };
+        let input_channels_last = match input {
+            "IHW" | "NIHW" => false,
+            "HWI" | "NHWI" => true,
+            _ => continue,
+        };
+        // (the output has a batch axis, its channels are last)
+        let (batch_axis, channels_last) = match output {
+            "OHW" => (false, false),
+            "NOHW" => (true, false),
+            "NHWO" => (true, true),
+            _ => continue,
+        };
+        let x = model.outlet_fact(node.inputs[0])?;
+        let (Some(x_shape), Some(out_shape), Some(w)) = (
+            x.shape.as_concrete(),
+            node.outputs[0].fact.shape.as_concrete(),
+            const_of(model, node.inputs[1]),
+        ) else {
+            continue;
+        };
+        if x.datum_type != f32::datum_type() || w.datum_type() != f32::datum_type() {
+            continue;
+        }
+        let [o, k] = *w.shape() else {
+            continue;
+        };
+        let Some(t) = tail(model, id, o, out_shape) else {
+            continue;
+        };
+        let weights = w.try_as_plain_ram()?.as_slice::<f32>()?;
+        let op = Pointwise::new(k, o, weights, &t.bias, t.residual.is_some(), t.clamp)?
+            .with_layout(input_channels_last, batch_axis, channels_last);
+        // the einsum's own shapes, as the op computes them from the input's
+        if op.output_shape(x_shape).ok().as_deref() != Some(out_shape) {
+            continue;
+        }
+        let name = node.name.clone();
+        let mut patch = TypedModelPatch::default();
+        let mut taps = vec![patch.tap_model(model, node.inputs[0])?];
+        if let Some(r) = t.residual {
+            taps.push(patch.tap_model(model, r)?);
+        }
+        let out = patch.wire_node(&name, op, &taps)?;
+        patch.shunt_outside(model, OutletId::new(t.last, 0), out[0])?;
+        patch.apply(model)?;
+        n += 1;
+    }
+    Ok(n)
+}
