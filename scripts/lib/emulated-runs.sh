@@ -55,9 +55,9 @@ run_detect_pairs() {
   # Both pose runs take the same 1x1-conv kernels: PAIR_POINTWISE (nao-check: refsense's
   # int16 ones, what the NAO picks; natively `auto` would pick tract's f32 FMA kernels).
   REFSENSE_POINTWISE="${PAIR_POINTWISE:-auto}" run_pair pose "${PO[@]}" "${IMAGES[@]}"
-  python3 - "$WORK" <<'PY'
-import json, sys
-work = sys.argv[1]
+  python3 - "$WORK" "${PAIR_POINTWISE:-auto}" <<'PY'
+import json, math, sys
+work, pointwise = sys.argv[1], sys.argv[2]
 def lines(p):
     return [json.loads(l) for l in open(p) if l.strip()]
 def walk(a, b, path, diffs):
@@ -72,6 +72,13 @@ def walk(a, b, path, diffs):
         assert a == b, f"{path}: {a!r} vs {b!r}"
     else:
         diffs.append((abs(a - b), path, a, b))
+# The int16 1x1 convs round their inputs to integers: the last-bit differences between the
+# native build's FMA kernels elsewhere in MoveNet and the NAO's SSE ones move an input across a
+# rounding boundary now and then, so keypoints agree to hundredths of a pixel, not to 1e-3, and
+# a near-tie of two heatmap cells can move one further. Checked then: the same words and
+# decisions, scores and probabilities within 0.05, keypoints on average within 0.25 px of
+# MoveNet's 192x192 input in every image (a broken kernel is off by tens of pixels).
+int16 = pointwise == "refsense"
 for name, tol in (("whistle", 1e-4), ("pose", 1e-3)):
     n, q = lines(f"{work}/{name}.native.json"), lines(f"{work}/{name}.qemu.json")
     assert len(n) == len(q) > 0, f"{name}: {len(n)} vs {len(q)} lines"
@@ -82,7 +89,18 @@ for name, tol in (("whistle", 1e-4), ("pose", 1e-3)):
     exact = sum(d[0] == 0 for d in diffs)
     print(f"{name}: {len(n)} results, same structure, words and decisions; {len(diffs)} numbers, "
           f"{exact} bit-identical, max |native - qemu| = {worst[0]:.3g} at {worst[1]}")
-    assert worst[0] <= tol * max(1.0, abs(worst[2])), f"{name}: difference above {tol}"
+    if name == "pose" and int16:
+        for a, b in zip(n, q):
+            scale = 192 / max(a["roi"][2], a["roi"][3])
+            px = [math.dist(u[:2], v[:2]) * scale for u, v in zip(a["keypoints"], b["keypoints"])]
+            score = max(abs(u[2] - v[2]) for u, v in zip(a["keypoints"], b["keypoints"]))
+            mean = sum(px) / len(px)
+            print(f"    {a['file']}: keypoints {mean:.3f} px apart on average at 192x192, "
+                  f"{max(px):.3f} px at most; scores within {score:.3f}")
+            assert mean <= 0.25 and score <= 0.05, f"{a['file']}: int16 paths differ"
+            assert abs(a["probability"] - b["probability"]) <= 0.05, f"{a['file']}: probability"
+    else:
+        assert worst[0] <= tol * max(1.0, abs(worst[2])), f"{name}: difference above {tol}"
     for r in n:
         short = {k: v for k, v in r.items() if k not in ("keypoints",)}
         print("   ", json.dumps(short)[:220])

@@ -173,6 +173,8 @@ fn int16_one_by_one_convs_give_tracts_gestures_on_every_real_frame() {
     let tracts = json_lines(&detect_with("tract", &args));
     assert_eq!(ours.len(), images.len());
     let (mut sum, mut n) = (0.0f64, 0usize);
+    // the joints the classifier uses: score >= 0.25 (features::SCORE_MIN) in tract's answer
+    let (mut used_sum, mut used_n, mut used_worst) = (0.0f64, 0usize, 0.0f64);
     for (a, b) in ours.iter().zip(&tracts) {
         assert_eq!(a["file"], b["file"]);
         assert_eq!(a["gesture"], b["gesture"], "{}", a["file"]);
@@ -180,16 +182,30 @@ fn int16_one_by_one_convs_give_tracts_gestures_on_every_real_frame() {
         let p = (a["probability"].as_f64().unwrap() - b["probability"].as_f64().unwrap()).abs();
         assert!(p < 0.05, "{}: probability {p}", a["file"]);
         for k in 0..17 {
-            sum += keypoint_px(a, b, k);
+            let d = keypoint_px(a, b, k);
+            sum += d;
             n += 1;
+            if b["keypoints"][k][2].as_f64().unwrap() >= 0.25 {
+                used_sum += d;
+                used_n += 1;
+                used_worst = used_worst.max(d);
+            }
         }
     }
     let mean = sum / n as f64;
     eprintln!(
-        "{} real images: keypoints {mean:.3} px apart on average",
-        images.len()
+        "{} real images: keypoints {mean:.3} px apart on average; the {used_n} joints the \
+         classifier uses {:.3} px, {used_worst:.3} px at most",
+        images.len(),
+        used_sum / used_n as f64
     );
     assert!(mean <= 1.0, "mean keypoint difference {mean:.3} px");
+    // a near-tie can move one of them by a fraction of a heatmap cell (4 px), never the gesture
+    let used_mean = used_sum / used_n as f64;
+    assert!(
+        used_mean <= 0.25,
+        "the used joints moved {used_mean:.3} px on average"
+    );
 
     let mut seq: Vec<&str> = args
         .iter()

@@ -4,6 +4,7 @@
 mod common;
 
 use common::{max_abs, repo};
+use pose_inference::features::SCORE_MIN;
 use pose_inference::frame::INPUT_BYTES;
 use pose_inference::kernels::{Kernels, Replaced, optimize};
 use pose_inference::movenet::{MoveNet, RawKeypoints};
@@ -82,6 +83,8 @@ fn movenet_with_every_refsense_kernel_finds_tracts_keypoints_within_a_pixel() {
         ..DEPTHWISE_AND_RESIZES
     };
     let (mut sum, mut n, mut within) = (0.0f64, 0usize, 0usize);
+    // the joints the classifier uses (score >= SCORE_MIN in tract's answer)
+    let (mut used_sum, mut used_n, mut used_worst) = (0.0f64, 0usize, 0.0f64);
     for (name, (a, b)) in FRAMES
         .iter()
         .zip(movenet_both_ways(Kernels::RefsenseAll, all))
@@ -100,14 +103,29 @@ fn movenet_with_every_refsense_kernel_finds_tracts_keypoints_within_a_pixel() {
         sum += px.iter().sum::<f64>();
         n += px.len();
         within += px.iter().filter(|&&d| d < 0.2).count();
+        for (d, q) in px.iter().zip(&b) {
+            if f64::from(q[2]) >= SCORE_MIN {
+                used_sum += d;
+                used_n += 1;
+                used_worst = used_worst.max(*d);
+            }
+        }
     }
     let mean = sum / n as f64;
-    eprintln!("all frames: {mean:.3} px mean; {within} of {n} keypoints within 0.2 px");
+    let used_mean = used_sum / used_n as f64;
+    eprintln!(
+        "all frames: {mean:.3} px mean; {within} of {n} keypoints within 0.2 px; the {used_n} \
+         joints the classifier uses: {used_mean:.3} px mean, {used_worst:.3} px at most"
+    );
     assert!(mean <= 1.0, "mean keypoint error {mean:.3} px");
     // the near ties are the exception: nearly every keypoint stays where tract's is
     assert!(
         within * 100 >= n * 90,
         "{within} of {n} keypoints within 0.2 px"
+    );
+    assert!(
+        used_mean <= 0.25,
+        "the joints the classifier uses moved {used_mean:.3} px on average"
     );
 }
 

@@ -125,18 +125,16 @@ impl Pointwise {
         let mut packed = vec![0i32; blocks * pairs * OC];
         let mut w_step = vec![0.0f32; blocks * OC];
         for (oc, row) in weights.chunks_exact(k).enumerate() {
-            // the most levels whose rounded integers keep the sum in range
-            let mut levels = ((SUM_LIMIT as f64 / (f64::from(x_levels) * spread(row).max(1.0)))
-                as i32)
-                .clamp(1, LEVELS);
-            let (q, step) = loop {
-                let (q, step) = quantise_row(row, levels);
-                let sum: i64 = q.iter().map(|&v| i64::from(v.abs())).sum();
-                if sum * i64::from(x_levels) <= SUM_LIMIT || levels == 1 {
-                    break (q, step);
-                }
-                levels -= 1 + levels / 1000;
-            };
+            // the most levels whose rounded integers keep the sum in range: |round(v)| <=
+            // |v| + 1/2, so the rounded sum is at most levels x spread + k/2
+            let budget = SUM_LIMIT as f64 / f64::from(x_levels) - 0.5 * k as f64;
+            let levels = ((budget / spread(row).max(1.0)) as i32).clamp(1, LEVELS);
+            let (q, step) = quantise_row(row, levels);
+            let sum: i64 = q.iter().map(|&v| i64::from(v.abs())).sum();
+            ensure!(
+                sum * i64::from(x_levels) <= SUM_LIMIT,
+                "a 1x1 conv of {k} channels whose sums do not fit 32 bits"
+            );
             w_step[oc] = step;
             for (pair, two) in q.chunks(2).enumerate() {
                 let lo = two[0] as i16 as u16 as u32;
