@@ -293,7 +293,7 @@ impl<'a> Interleaved<'a> {
     }
 
     /// [`Interleaved::fill`] from `[pixel][k]`: a pixel's two channels of a pair are
-    /// neighbours already. One value at a time (MoveNet has one such conv, of 32 channels).
+    /// neighbours already, so each pair is one 32-bit value to put in its row.
     fn fill_channels_last(
         scratch: &'a mut Vec<Pair16>,
         x: &[f32],
@@ -303,20 +303,37 @@ impl<'a> Interleaved<'a> {
         levels: f32,
     ) -> Interleaved<'a> {
         let stride = pixels.div_ceil(PX) * PX / 4;
-        let pairs = k.div_ceil(2);
         scratch.clear();
-        scratch.resize(pairs * stride, Pair16::default());
+        scratch.resize(k.div_ceil(2) * stride, Pair16::default());
         for (p, values) in x.chunks_exact(k).enumerate() {
-            for (pair, two) in values.chunks(2).enumerate() {
-                let lanes = &mut scratch[pair * stride + p / 4].0[2 * (p % 4)..][..2];
-                lanes[0] = to_level(two[0], inv, levels);
-                lanes[1] = two.get(1).map_or(0, |&v| to_level(v, inv, levels));
-            }
+            #[cfg(target_arch = "x86_64")]
+            let done = sse::pixel_pairs(values, inv, levels, scratch, p, stride);
+            #[cfg(not(target_arch = "x86_64"))]
+            let done = 0;
+            pixel_pairs_lanes(values, done, inv, levels, scratch, p, stride);
         }
         Interleaved {
             data: scratch,
             stride,
         }
+    }
+}
+
+/// One pixel's channels (`values`, `[k]`) from pair `from` on, into their rows of the
+/// interleaved input at pixel `p`, one value at a time.
+fn pixel_pairs_lanes(
+    values: &[f32],
+    from: usize,
+    inv: f32,
+    levels: f32,
+    scratch: &mut [Pair16],
+    p: usize,
+    stride: usize,
+) {
+    for (pair, two) in values.chunks(2).enumerate().skip(from) {
+        let lanes = &mut scratch[pair * stride + p / 4].0[2 * (p % 4)..][..2];
+        lanes[0] = to_level(two[0], inv, levels);
+        lanes[1] = two.get(1).map_or(0, |&v| to_level(v, inv, levels));
     }
 }
 
@@ -555,6 +572,47 @@ mod sse {
             }
         }
         n
+    }
+
+    /// [`super::pixel_pairs_lanes`] 4 pairs (8 channels) at a time; returns the pairs done.
+    pub(super) fn pixel_pairs(
+        values: &[f32],
+        inv: f32,
+        levels: f32,
+        scratch: &mut [Pair16],
+        p: usize,
+        stride: usize,
+    ) -> usize {
+        let blocks = values.len() / 8;
+        assert!(blocks == 0 || (4 * blocks - 1) * stride + p / 4 < scratch.len());
+        // SAFETY: SSE2 is baseline on x86-64; the loads read `values` below `8 * blocks`, the
+        // stores write pair rows below `4 * blocks` at pixel `p` (checked above), as `i32`
+        // without alignment.
+        unsafe {
+            let (vinv, hi, lo) = (_mm_set1_ps(inv), _mm_set1_ps(levels), _mm_set1_ps(-levels));
+            let level = |at: *const f32| {
+                let v = _mm_mul_ps(_mm_loadu_ps(at), vinv);
+                _mm_cvtps_epi32(_mm_min_ps(_mm_max_ps(v, lo), hi))
+            };
+            let base = scratch.as_mut_ptr();
+            for b in 0..blocks {
+                let at = values.as_ptr().add(8 * b);
+                // 4 pairs, each one i32 (the even channel in the low half)
+                let four = _mm_packs_epi32(level(at), level(at.add(4)));
+                let lanes = [
+                    _mm_cvtsi128_si32(four),
+                    _mm_cvtsi128_si32(_mm_shuffle_epi32::<0x55>(four)),
+                    _mm_cvtsi128_si32(_mm_shuffle_epi32::<0xAA>(four)),
+                    _mm_cvtsi128_si32(_mm_shuffle_epi32::<0xFF>(four)),
+                ];
+                for (j, v) in lanes.into_iter().enumerate() {
+                    let row = base.add((4 * b + j) * stride + p / 4);
+                    let dst = (*row).0.as_mut_ptr().add(2 * (p % 4)).cast::<i32>();
+                    dst.write_unaligned(v);
+                }
+            }
+        }
+        4 * blocks
     }
 
     /// [`super::Out::store_lanes`] for 4 whole channels x 8 pixels, 4 values at a time: the
@@ -827,7 +885,7 @@ mod tests {
 
     #[test]
     fn the_sse_forms_are_the_lane_forms_bit_for_bit() {
-        for (k, n) in [(1, 8), (5, 8), (32, 24), (144, 40), (7, 13)] {
+        for (k, n) in [(1, 8), (5, 8), (32, 24), (144, 40), (7, 13), (19, 9)] {
             let (x, w) = (values(k * n, 0.5), values(OC * k, 1.5));
             let op = Pointwise::new(k, OC, &w, &[0.0; OC], false, None).unwrap();
             let m = max_magnitude(&x).unwrap();
@@ -844,6 +902,22 @@ mod tests {
             }
             let same = xi.data.iter().zip(&slow).all(|(a, b)| a.0 == b.0);
             assert!(same, "k {k} n {n}: interleaved integers differ");
+            // the same input read as [pixel][k]: its transpose, interleaved the same way
+            let hwc: Vec<f32> = (0..n * k).map(|i| x[(i % k) * n + i / k]).collect();
+            let mut last = Vec::new();
+            let xl = Interleaved::fill_channels_last(&mut last, &hwc, k, n, inv, levels);
+            let mut lanes = vec![Pair16::default(); xl.data.len()];
+            for (p, values) in hwc.chunks_exact(k).enumerate() {
+                pixel_pairs_lanes(values, 0, inv, levels, &mut lanes, p, xl.stride);
+            }
+            assert!(
+                xl.data.iter().zip(&lanes).all(|(a, b)| a.0 == b.0),
+                "k {k} n {n}"
+            );
+            assert!(
+                xl.data.iter().zip(&slow).all(|(a, b)| a.0 == b.0),
+                "k {k} n {n}"
+            );
             for p in (0..n).step_by(PX) {
                 assert_eq!(
                     block_sums(&xi, &op.packed, p),
