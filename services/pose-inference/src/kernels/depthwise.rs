@@ -297,12 +297,15 @@ fn hwc<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut Vec<f32>) {
     }
 }
 
-/// `max(lo)` then `min(hi)`, as tract's Max+Min chain (and ONNX Clip) computes it.
+/// `max(lo)` then `min(hi)`, as tract's Max+Min chain (and ONNX Clip) computes it. Written as
+/// comparisons, which compile to one SSE `maxps` and `minps` per 4 values (`f32::max` adds a
+/// NaN blend to each: ~2.5 instead of 0.5 instructions a value on the NAO); a NaN stays NaN.
 #[inline(always)]
 fn clamp(o: &mut [f32], lo_hi: Option<(f32, f32)>) {
     if let Some((lo, hi)) = lo_hi {
         for v in o.iter_mut() {
-            *v = v.max(lo).min(hi);
+            let x = if *v < lo { lo } else { *v };
+            *v = if x > hi { hi } else { x };
         }
     }
 }
