@@ -205,11 +205,14 @@ impl Pointwise {
         };
         SCRATCH.with_borrow_mut(|scratch| {
             let levels = self.x_levels as f32;
-            let xi = if self.input_channels_last {
-                Interleaved::fill_channels_last(scratch, x, k, pixels, inv, levels)
-            } else {
-                Interleaved::fill(scratch, x, k, pixels, inv, levels)
-            };
+            let xi = Interleaved::fill(
+                scratch,
+                x,
+                [k, pixels],
+                inv,
+                levels,
+                self.input_channels_last,
+            );
             let pairs = k.div_ceil(2);
             let out = Out {
                 o,
@@ -267,50 +270,35 @@ struct Interleaved<'a> {
 }
 
 impl<'a> Interleaved<'a> {
+    /// `x` as `[k][pixels]`, or `[pixels][k]` if `channels_last` (a pixel's two channels of
+    /// a pair are neighbours then, so each pair is one 32-bit value to put in its row).
     fn fill(
         scratch: &'a mut Vec<Pair16>,
         x: &[f32],
-        k: usize,
-        pixels: usize,
+        [k, pixels]: [usize; 2],
         inv: f32,
         levels: f32,
+        channels_last: bool,
     ) -> Interleaved<'a> {
-        let padded = pixels.div_ceil(PX) * PX;
-        let stride = padded / 4;
+        let stride = pixels.div_ceil(PX) * PX / 4;
         let pairs = k.div_ceil(2);
         scratch.clear();
         scratch.resize(pairs * stride, Pair16::default());
-        for pair in 0..pairs {
-            let even = &x[2 * pair * pixels..][..pixels];
-            let odd = (2 * pair + 1 < k).then(|| &x[(2 * pair + 1) * pixels..][..pixels]);
-            let dst = &mut scratch[pair * stride..(pair + 1) * stride];
-            interleave(even, odd, inv, levels, dst);
-        }
-        Interleaved {
-            data: scratch,
-            stride,
-        }
-    }
-
-    /// [`Interleaved::fill`] from `[pixel][k]`: a pixel's two channels of a pair are
-    /// neighbours already, so each pair is one 32-bit value to put in its row.
-    fn fill_channels_last(
-        scratch: &'a mut Vec<Pair16>,
-        x: &[f32],
-        k: usize,
-        pixels: usize,
-        inv: f32,
-        levels: f32,
-    ) -> Interleaved<'a> {
-        let stride = pixels.div_ceil(PX) * PX / 4;
-        scratch.clear();
-        scratch.resize(k.div_ceil(2) * stride, Pair16::default());
-        for (p, values) in x.chunks_exact(k).enumerate() {
-            #[cfg(target_arch = "x86_64")]
-            let done = sse::pixel_pairs(values, inv, levels, scratch, p, stride);
-            #[cfg(not(target_arch = "x86_64"))]
-            let done = 0;
-            pixel_pairs_lanes(values, done, inv, levels, scratch, p, stride);
+        if channels_last {
+            for (p, values) in x.chunks_exact(k).enumerate() {
+                #[cfg(target_arch = "x86_64")]
+                let done = sse::pixel_pairs(values, inv, levels, scratch, p, stride);
+                #[cfg(not(target_arch = "x86_64"))]
+                let done = 0;
+                pixel_pairs_lanes(values, done, inv, levels, scratch, p, stride);
+            }
+        } else {
+            for pair in 0..pairs {
+                let even = &x[2 * pair * pixels..][..pixels];
+                let odd = (2 * pair + 1 < k).then(|| &x[(2 * pair + 1) * pixels..][..pixels]);
+                let dst = &mut scratch[pair * stride..(pair + 1) * stride];
+                interleave(even, odd, inv, levels, dst);
+            }
         }
         Interleaved {
             data: scratch,
@@ -892,7 +880,7 @@ mod tests {
             assert_eq!(Some(m), max_magnitude_lanes(&x));
             let (inv, levels) = (op.x_levels as f32 / m, op.x_levels as f32);
             let mut fast = Vec::new();
-            let xi = Interleaved::fill(&mut fast, &x, k, n, inv, levels);
+            let xi = Interleaved::fill(&mut fast, &x, [k, n], inv, levels, false);
             let mut slow = vec![Pair16::default(); xi.data.len()];
             for pair in 0..k.div_ceil(2) {
                 let even = &x[2 * pair * n..][..n];
@@ -905,7 +893,7 @@ mod tests {
             // the same input read as [pixel][k]: its transpose, interleaved the same way
             let hwc: Vec<f32> = (0..n * k).map(|i| x[(i % k) * n + i / k]).collect();
             let mut last = Vec::new();
-            let xl = Interleaved::fill_channels_last(&mut last, &hwc, k, n, inv, levels);
+            let xl = Interleaved::fill(&mut last, &hwc, [k, n], inv, levels, true);
             let mut lanes = vec![Pair16::default(); xl.data.len()];
             for (p, values) in hwc.chunks_exact(k).enumerate() {
                 pixel_pairs_lanes(values, 0, inv, levels, &mut lanes, p, xl.stride);
