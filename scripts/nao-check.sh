@@ -4,7 +4,8 @@
 #      where VEX (AVX) instructions sit (only behind tract's runtime CPUID dispatch);
 #   2. qemu-x86_64 with a Silvermont-like CPU (Westmere + MOVBE + RDRAND: SSE4.2, no AVX/FMA)
 #      traps AVX, and runs `whistle-inference detect` and `pose-inference detect` with the same
-#      output as natively (this machine: AVX2 + FMA kernels);
+#      output as natively (this machine: AVX2 + FMA kernels; pose with the NAO's int16 1x1 convs
+#      on both sides: the same words and decisions, keypoints within 0.25 px on average);
 #   3. with --cost: guest instructions per whistle frame and per gesture frame under that CPU
 #      (qemu's exec trace: every executed translation block x its instruction count).
 #

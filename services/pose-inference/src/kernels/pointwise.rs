@@ -1,5 +1,6 @@
-//! 1x1 convolution of CHW planes in 16-bit integers: `y[o][p] = b[o] + sum_k w[o][k] x[k][p]`,
-//! with the residual add and the ReLU6 clamp that follow it in the same pass.
+//! 1x1 convolution in 16-bit integers: `y[o][p] = b[o] + sum_k w[o][k] x[k][p]`, with the
+//! residual add and the ReLU6 clamp that follow it in the same pass; the input as CHW planes or
+//! channels last, the output as CHW planes or channels last.
 //!
 //! Why integers: a CPU without FMA (the NAO's Atom) needs a copy, a multiply and an add per 4
 //! f32 multiply-adds, so tract's matrix kernels (and an SSE f32 kernel of refsense's, measured
@@ -7,13 +8,15 @@
 //! 16-bit multiply-adds into 4 32-bit sums in one instruction.
 //!
 //! The numbers:
-//! - weights: per output channel, scaled to integers of at most `w_levels[o]` (<= 32767);
+//! - weights: per output channel, scaled to integers of at most that channel's level
+//!   (<= 32767);
 //! - activations: per call, the input tensor's largest magnitude `m` becomes `x_levels` (the
 //!   layer's level, <= 32767), so one step is `m / x_levels`; rounded to nearest, ties to even;
 //! - the levels are chosen when the op is built so that no 32-bit sum can overflow, whatever
 //!   the input: `x_levels * sum_k |w_int[o][k]| <= i32::MAX` for every output channel, and
 //!   `x_levels` and the weights' levels are balanced (`x_levels ~ sqrt(i32::MAX / max_o
-//!   sum_k |w[o][k]| / max_k |w[o][k]|)`), about 11-13 bits each on MoveNet;
+//!   spread[o])`, `spread[o] = sum_k |w[o][k]| / max_k |w[o][k]|`), about 11-13 bits each on
+//!   MoveNet;
 //! - the output is `sum * (x step * w step[o]) + bias[o] (+ residual)`, clamped, in f32.
 //!
 //! A non-finite input makes the whole output NaN (as a NaN would spread through tract's f32
