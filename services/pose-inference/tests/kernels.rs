@@ -401,6 +401,32 @@ fn a_one_by_one_conv_without_its_bias_or_in_another_layout_stays_tracts() {
     let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
     assert_eq!(replaced.pointwise, 0, "{replaced:?}");
     assert!(d < 1e-6);
+    // an add of one value per column (as many columns as output channels), not per channel
+    let mut model = TypedModel::default();
+    let x = model.add_source("x", f32::fact([4, 3, 2])).unwrap();
+    let weights = model
+        .add_const("w", Tensor::from_shape(&[2, 4], &values(8, 1.0)).unwrap())
+        .unwrap();
+    let per_column = model
+        .add_const(
+            "b",
+            Tensor::from_shape(&[1, 1, 2], &values(2, 9.0)).unwrap(),
+        )
+        .unwrap();
+    let einsum = EinSum::new("IHW,OI->OHW".parse().unwrap(), f32::datum_type());
+    let y = model.wire_node("conv", einsum, &[x, weights]).unwrap();
+    let y = model
+        .wire_node(
+            "conv.bias",
+            tract_onnx::tract_core::ops::math::add(),
+            &[y[0], per_column],
+        )
+        .unwrap();
+    model.select_output_outlets(&y).unwrap();
+    let input = Tensor::from_shape(&[4, 3, 2], &values(24, 2.0)).unwrap();
+    let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
+    assert_eq!(replaced.pointwise, 0, "{replaced:?}");
+    assert!(d < 1e-6);
 }
 
 #[test]

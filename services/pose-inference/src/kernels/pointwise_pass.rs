@@ -1,9 +1,9 @@
-//! Rewrite pass, on the decluttered model: every 1x1 conv over CHW planes (tract's
-//! `EinSum IHW,OI->OHW` with constant weights; also with a batch axis of 1 on the input or the
-//! output, with the output channels last, `IHW,OI->NHWO`, as MoveNet's FPN and heads have it,
-//! or the input's, `NHWI,OI->OHW`, as its first block has it), with the bias add, residual add and ReLU6 clamp that follow it, becomes one
-//! [`Pointwise`]. Done before tract's optimisation, which
-//! would turn the conv into a packing pass and a matrix product.
+//! Rewrite pass, on the decluttered model: every 1x1 conv (tract's `EinSum IHW,OI->OHW` with
+//! constant weights; also with a batch axis of 1 on the input or the output, with the output
+//! channels last, `IHW,OI->NHWO`, as MoveNet's FPN and heads have it, or the input's,
+//! `NHWI,OI->OHW`, as its first block has it), with the bias add, residual add and ReLU6 clamp
+//! that follow it, becomes one [`Pointwise`]. Done before tract's optimisation, which would turn
+//! the conv into a packing pass and a matrix product.
 
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::ops::binary::{BinMiniOp, TypedBinOp};
@@ -37,12 +37,34 @@ struct Tail {
     last: usize,
 }
 
-/// The bias add that must follow the conv at `conv`, then optionally a residual add and a
-/// `max` then `min` by constants.
-fn tail(model: &TypedModel, conv: usize, o: usize, out_shape: &[usize]) -> Option<Tail> {
+/// Whether a constant of `shape` added to an output of `out_shape` is one value per output
+/// channel (at axis `channel_axis`): every other axis 1, aligned from the right.
+fn per_channel(shape: &[usize], out_shape: &[usize], channel_axis: usize) -> bool {
+    let pad = out_shape.len().checked_sub(shape.len());
+    pad.is_some_and(|pad| {
+        (0..out_shape.len()).all(|a| {
+            let d = if a < pad { 1 } else { shape[a - pad] };
+            d == 1 || (a == channel_axis && d == out_shape[a])
+        })
+    })
+}
+
+/// The bias add that must follow the conv at `conv` (one value per output channel, at axis
+/// `channel_axis` of its output), then optionally a residual add and a `max` then `min` by
+/// constants.
+fn tail(
+    model: &TypedModel,
+    conv: usize,
+    o: usize,
+    out_shape: &[usize],
+    channel_axis: usize,
+) -> Option<Tail> {
     let (add, slot) = sole_consumer(model, OutletId::new(conv, 0))?;
     let add = bin_op::<Add>(add)?;
     let bias = const_of(model, add.inputs[1 - slot])?;
+    if !per_channel(bias.shape(), out_shape, channel_axis) {
+        return None;
+    }
     let bias = bias
         .try_as_plain_ram()
         .ok()?
@@ -125,7 +147,12 @@ pub(super) fn replace_pointwise(model: &mut TypedModel) -> TractResult<usize> {
         let [o, k] = *w.shape() else {
             continue;
         };
-        let Some(t) = tail(model, id, o, out_shape) else {
+        let channel_axis = if channels_last {
+            out_shape.len() - 1
+        } else {
+            out_shape.len().saturating_sub(3)
+        };
+        let Some(t) = tail(model, id, o, out_shape, channel_axis) else {
             continue;
         };
         let weights = w.try_as_plain_ram()?.as_slice::<f32>()?;
