@@ -360,73 +360,48 @@ fn one_by_one_convs_built_from_tracts_einsum_give_tracts_answers() {
     assert_eq!(n, 5 * 8 * 4 * 2 + 2 * 3 * 4 * 2);
 }
 
+/// A 1x1 conv of 4 -> 2 channels with `axes` on an input of `x_shape`, then the add of a
+/// constant of `add_shape` (none if `None`): optimised both ways, it must stay tract's.
+fn stays_tracts(axes: &str, x_shape: [usize; 3], add_shape: Option<[usize; 3]>) {
+    let mut model = TypedModel::default();
+    let x = model.add_source("x", f32::fact(x_shape)).unwrap();
+    let weights = model
+        .add_const("w", Tensor::from_shape(&[2, 4], &values(8, 1.0)).unwrap())
+        .unwrap();
+    let einsum = EinSum::new(axes.parse().unwrap(), f32::datum_type());
+    let mut y = model.wire_node("conv", einsum, &[x, weights]).unwrap();
+    if let Some(shape) = add_shape {
+        let n = shape.iter().product();
+        let c = model
+            .add_const("b", Tensor::from_shape(&shape, &values(n, 9.0)).unwrap())
+            .unwrap();
+        y = model
+            .wire_node(
+                "conv.bias",
+                tract_onnx::tract_core::ops::math::add(),
+                &[y[0], c],
+            )
+            .unwrap();
+    }
+    model.select_output_outlets(&y).unwrap();
+    let n = x_shape.iter().product();
+    let input = Tensor::from_shape(&x_shape, &values(n, 2.0)).unwrap();
+    let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
+    assert_eq!(
+        replaced.pointwise, 0,
+        "{axes} {x_shape:?} + {add_shape:?}: {replaced:?}"
+    );
+    assert!(d < 1e-6);
+}
+
 #[test]
 fn a_one_by_one_conv_without_its_bias_or_in_another_layout_stays_tracts() {
     // without the bias add the pattern is not MoveNet's: left alone
-    let mut model = TypedModel::default();
-    let x = model.add_source("x", f32::fact([4, 3, 3])).unwrap();
-    let weights = model
-        .add_const("w", Tensor::from_shape(&[2, 4], &values(8, 1.0)).unwrap())
-        .unwrap();
-    let einsum = EinSum::new("IHW,OI->OHW".parse().unwrap(), f32::datum_type());
-    let y = model.wire_node("conv", einsum, &[x, weights]).unwrap();
-    model.select_output_outlets(&y).unwrap();
-    let input = Tensor::from_shape(&[4, 3, 3], &values(36, 2.0)).unwrap();
-    let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
-    assert_eq!(replaced.pointwise, 0, "{replaced:?}");
-    assert!(d < 1e-6);
-    // HWC planes: another layout, tract's
-    let mut model = TypedModel::default();
-    let x = model.add_source("x", f32::fact([3, 3, 4])).unwrap();
-    let weights = model
-        .add_const("w", Tensor::from_shape(&[2, 4], &values(8, 1.0)).unwrap())
-        .unwrap();
-    let bias = model
-        .add_const(
-            "b",
-            Tensor::from_shape(&[1, 1, 2], &values(2, 9.0)).unwrap(),
-        )
-        .unwrap();
-    let einsum = EinSum::new("HWI,OI->HWO".parse().unwrap(), f32::datum_type());
-    let y = model.wire_node("conv", einsum, &[x, weights]).unwrap();
-    let y = model
-        .wire_node(
-            "conv.bias",
-            tract_onnx::tract_core::ops::math::add(),
-            &[y[0], bias],
-        )
-        .unwrap();
-    model.select_output_outlets(&y).unwrap();
-    let input = Tensor::from_shape(&[3, 3, 4], &values(36, 2.0)).unwrap();
-    let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
-    assert_eq!(replaced.pointwise, 0, "{replaced:?}");
-    assert!(d < 1e-6);
+    stays_tracts("IHW,OI->OHW", [4, 3, 3], None);
+    // HWC planes in and out: another layout, tract's
+    stays_tracts("HWI,OI->HWO", [3, 3, 4], Some([1, 1, 2]));
     // an add of one value per column (as many columns as output channels), not per channel
-    let mut model = TypedModel::default();
-    let x = model.add_source("x", f32::fact([4, 3, 2])).unwrap();
-    let weights = model
-        .add_const("w", Tensor::from_shape(&[2, 4], &values(8, 1.0)).unwrap())
-        .unwrap();
-    let per_column = model
-        .add_const(
-            "b",
-            Tensor::from_shape(&[1, 1, 2], &values(2, 9.0)).unwrap(),
-        )
-        .unwrap();
-    let einsum = EinSum::new("IHW,OI->OHW".parse().unwrap(), f32::datum_type());
-    let y = model.wire_node("conv", einsum, &[x, weights]).unwrap();
-    let y = model
-        .wire_node(
-            "conv.bias",
-            tract_onnx::tract_core::ops::math::add(),
-            &[y[0], per_column],
-        )
-        .unwrap();
-    model.select_output_outlets(&y).unwrap();
-    let input = Tensor::from_shape(&[4, 3, 2], &values(24, 2.0)).unwrap();
-    let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
-    assert_eq!(replaced.pointwise, 0, "{replaced:?}");
-    assert!(d < 1e-6);
+    stays_tracts("IHW,OI->OHW", [4, 3, 2], Some([1, 1, 2]));
 }
 
 #[test]
