@@ -122,7 +122,8 @@ impl Pointwise {
                 row.iter().map(|w| f64::from(w.abs() / m)).sum::<f64>()
             }
         };
-        let worst = weights.chunks_exact(k).map(spread).fold(1.0f64, f64::max);
+        let spreads: Vec<f64> = weights.chunks_exact(k).map(spread).collect();
+        let worst = spreads.iter().copied().fold(1.0f64, f64::max);
         let x_levels = ((SUM_LIMIT as f64 / worst).sqrt() as i32).clamp(1, LEVELS);
         let (pairs, blocks) = (k.div_ceil(2), o.div_ceil(OC));
         let mut packed = vec![0i32; blocks * pairs * OC];
@@ -131,7 +132,7 @@ impl Pointwise {
             // the most levels whose rounded integers keep the sum in range: |round(v)| <=
             // |v| + 1/2, so the rounded sum is at most levels x spread + k/2
             let budget = SUM_LIMIT as f64 / f64::from(x_levels) - 0.5 * k as f64;
-            let levels = ((budget / spread(row).max(1.0)) as i32).clamp(1, LEVELS);
+            let levels = ((budget / spreads[oc].max(1.0)) as i32).clamp(1, LEVELS);
             let (q, step) = quantise_row(row, levels);
             let sum: i64 = q.iter().map(|&v| i64::from(v.abs())).sum();
             ensure!(
@@ -196,15 +197,10 @@ impl Pointwise {
             return Ok(());
         };
         // an all-zero input: every sum is 0 (any step would do)
-        let x_step = if m == 0.0 {
-            0.0
+        let (x_step, inv) = if m == 0.0 {
+            (0.0, 0.0)
         } else {
-            m / self.x_levels as f32
-        };
-        let inv = if m == 0.0 {
-            0.0
-        } else {
-            self.x_levels as f32 / m
+            (m / self.x_levels as f32, self.x_levels as f32 / m)
         };
         SCRATCH.with_borrow_mut(|scratch| {
             let levels = self.x_levels as f32;
