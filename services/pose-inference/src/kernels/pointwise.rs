@@ -23,9 +23,9 @@
 //! sums); an all-zero input gives the bias.
 //!
 //! Layout: the input's channels are taken in pairs and interleaved per pixel (`[pair][pixel]
-//! [2]`, the pixels padded to whole blocks of 8, an odd last channel paired with zeros), so one
-//! `pmaddwd` of a pixel vector and a broadcast weight pair adds two channels' products for 4
-//! pixels. A block keeps 4 output channels x 8 pixels of 32-bit sums in registers over the
+//! [2]`, the pixels padded to whole blocks of 12, an odd last channel paired with zeros, and
+//! the pairs to an even number), so one `pmaddwd` of a pixel vector and a broadcast weight pair
+//! adds two channels' products for 4 pixels. A block keeps 4 output channels x 12 pixels of 32-bit sums in registers over the
 //! whole sum. The SSE2 forms (x86-64, where SSE2 is baseline) and the portable forms compute
 //! the same integers and the same f32 operations in the same order, so they give the same bits
 //! (tests check it).
@@ -37,8 +37,9 @@ use tract_onnx::tract_core::internal::*;
 
 /// Output channels per block: one SSE vector of weight pairs.
 const OC: usize = 4;
-/// Pixels per block: two SSE vectors of 4 pixels' pairs.
-const PX: usize = 8;
+/// Pixels per block: three SSE vectors of 4 pixels' pairs (every MoveNet plane, 6x6 to 96x96,
+/// is a whole number of blocks).
+const PX: usize = 12;
 /// The largest integer either operand takes: symmetric, so `-32768` never occurs and
 /// `pmaddwd`'s pair sum stays inside `i32`.
 const LEVELS: i32 = i16::MAX as i32;
@@ -52,9 +53,9 @@ const LEVELS: i32 = i16::MAX as i32;
 pub struct Pointwise {
     pub in_channels: usize,
     pub out_channels: usize,
-    /// `[block of OC output channels][channel pair][OC]`: the pair's two weights as one
-    /// `i32` (the even channel's in the low 16 bits), the last block and pair zero-padded.
-    packed: Vec<i32>,
+    /// `[block of OC output channels][channel pair]`, the pairs rounded up to an even number
+    /// ([`pair_rows`]), the last block and the padding pairs zero.
+    packed: Vec<Quad>,
     /// The f32 value of one weight step, per output channel (zero-padded to whole blocks).
     w_step: Vec<f32>,
     /// `out_channels` values, zero-padded to whole blocks.
@@ -73,6 +74,19 @@ pub struct Pointwise {
 }
 
 impl Eq for Pointwise {}
+
+/// One channel pair's weights for a block's output channels: per channel, the pair's two
+/// weights as one `i32` (the even channel's in the low 16 bits); aligned, as SSE's memory
+/// operands need.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[repr(C, align(16))]
+struct Quad([i32; OC]);
+
+/// The channel pairs of `k` input channels, rounded up to an even number: the SSE loop takes
+/// two pairs per step (the padding pair's weights and inputs are zero).
+fn pair_rows(k: usize) -> usize {
+    k.div_ceil(2).next_multiple_of(2)
+}
 
 /// The largest `sum_k |w[k]| * x_levels` may be: every partial sum of a block stays inside i32.
 const SUM_LIMIT: i64 = i32::MAX as i64;
@@ -125,8 +139,8 @@ impl Pointwise {
         let spreads: Vec<f64> = weights.chunks_exact(k).map(spread).collect();
         let worst = spreads.iter().copied().fold(1.0f64, f64::max);
         let x_levels = ((SUM_LIMIT as f64 / worst).sqrt() as i32).clamp(1, LEVELS);
-        let (pairs, blocks) = (k.div_ceil(2), o.div_ceil(OC));
-        let mut packed = vec![0i32; blocks * pairs * OC];
+        let (rows, blocks) = (pair_rows(k), o.div_ceil(OC));
+        let mut packed = vec![Quad::default(); blocks * rows];
         let mut w_step = vec![0.0f32; blocks * OC];
         for (oc, row) in weights.chunks_exact(k).enumerate() {
             // the most levels whose rounded integers keep the sum in range: |round(v)| <=
@@ -143,7 +157,7 @@ impl Pointwise {
             for (pair, two) in q.chunks(2).enumerate() {
                 let lo = two[0] as i16 as u16 as u32;
                 let hi = two.get(1).map_or(0, |&v| v as i16 as u16 as u32);
-                packed[(oc / OC * pairs + pair) * OC + oc % OC] = (lo | hi << 16) as i32;
+                packed[oc / OC * rows + pair].0[oc % OC] = (lo | hi << 16) as i32;
             }
         }
         let mut padded_bias = bias.to_vec();
@@ -180,6 +194,23 @@ impl Pointwise {
 
     /// `x` `[k][pixels]`, `residual` `[o][pixels]` when the op has one, `y` `[o][pixels]`.
     pub fn run(&self, x: &[f32], residual: Option<&[f32]>, y: &mut [f32]) -> TractResult<()> {
+        self.run_in(x, residual, y, true)
+    }
+
+    /// [`Pointwise::run`] with the sums and stores one value at a time (the definition the
+    /// SSE forms must equal bit for bit).
+    #[cfg(test)]
+    fn run_lanes(&self, x: &[f32], residual: Option<&[f32]>, y: &mut [f32]) -> TractResult<()> {
+        self.run_in(x, residual, y, false)
+    }
+
+    fn run_in(
+        &self,
+        x: &[f32],
+        residual: Option<&[f32]>,
+        y: &mut [f32],
+        vectors: bool,
+    ) -> TractResult<()> {
         let (k, o) = (self.in_channels, self.out_channels);
         ensure!(
             x.len().is_multiple_of(k) && !x.is_empty(),
@@ -212,22 +243,24 @@ impl Pointwise {
                 levels,
                 self.input_channels_last,
             );
-            let pairs = k.div_ceil(2);
+            let rows = pair_rows(k);
             let out = Out {
                 o,
                 pixels,
                 residual,
                 clamp: self.clamp,
                 channels_last: self.channels_last,
+                vectors,
             };
             for block in 0..o.div_ceil(OC) {
-                let w = &self.packed[block * pairs * OC..(block + 1) * pairs * OC];
-                let scale: [f32; OC] =
-                    std::array::from_fn(|j| x_step * self.w_step[block * OC + j]);
-                let b = &self.bias[block * OC..(block + 1) * OC];
+                let w = &self.packed[block * rows..(block + 1) * rows];
+                let ch = Channels {
+                    block,
+                    scale: std::array::from_fn(|j| x_step * self.w_step[block * OC + j]),
+                    bias: &self.bias[block * OC..(block + 1) * OC],
+                };
                 for p in (0..pixels).step_by(PX) {
-                    let sums = block_sums(&xi, w, p);
-                    out.store(block, &scale, b, p, &sums, y);
+                    out.block(&xi, w, &ch, p, y);
                 }
             }
         });
@@ -280,9 +313,8 @@ impl<'a> Interleaved<'a> {
         channels_last: bool,
     ) -> Interleaved<'a> {
         let stride = pixels.div_ceil(PX) * PX / 4;
-        let pairs = k.div_ceil(2);
         scratch.clear();
-        scratch.resize(pairs * stride, Pair16::default());
+        scratch.resize(pair_rows(k) * stride, Pair16::default());
         if channels_last {
             for (p, values) in x.chunks_exact(k).enumerate() {
                 #[cfg(target_arch = "x86_64")]
@@ -292,7 +324,7 @@ impl<'a> Interleaved<'a> {
                 pixel_pairs_lanes(values, done, inv, levels, scratch, p, stride);
             }
         } else {
-            for pair in 0..pairs {
+            for pair in 0..k.div_ceil(2) {
                 let even = &x[2 * pair * pixels..][..pixels];
                 let odd = (2 * pair + 1 < k).then(|| &x[(2 * pair + 1) * pixels..][..pixels]);
                 let dst = &mut scratch[pair * stride..(pair + 1) * stride];
@@ -388,41 +420,40 @@ struct Out<'a> {
     clamp: Option<(f32, f32)>,
     /// `[pixel][o]` instead of `[o][pixel]`.
     channels_last: bool,
+    /// The SSE forms where they apply (x86-64); else (tests) the lane forms throughout.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    vectors: bool,
+}
+
+/// A block's output channels: `OC` from `block * OC` on, each one's step and bias.
+struct Channels<'a> {
+    block: usize,
+    /// `x step * w step[o]`: what one unit of a sum is worth.
+    scale: [f32; OC],
+    bias: &'a [f32],
 }
 
 impl Out<'_> {
-    /// Writes the block's output channels for the pixels from `p` (up to 8, fewer at the end):
-    /// sum x step + bias (+ residual), clamped.
+    /// Computes and writes the block's output channels for the pixels from `p` (up to 12, fewer
+    /// at the end): sum x step + bias (+ residual), clamped.
     #[inline]
-    fn store(
-        &self,
-        block: usize,
-        scale: &[f32; OC],
-        bias: &[f32],
-        p: usize,
-        sums: &[[i32; PX]; OC],
-        y: &mut [f32],
-    ) {
+    fn block(&self, x: &Interleaved, w: &[Quad], ch: &Channels, p: usize, y: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
-        if p + PX <= self.pixels && (block + 1) * OC <= self.o && !self.channels_last {
-            return sse::store(self, scale, bias, block * OC, p, sums, y);
+        if self.vectors && p + PX <= self.pixels && (ch.block + 1) * OC <= self.o {
+            return sse::store(self, ch, p, sse::block_vectors(x, w, p), y);
         }
-        self.store_lanes(block, scale, bias, p, sums, y);
+        #[cfg(test)]
+        if !self.vectors {
+            return self.store_lanes(ch, p, &block_sums_lanes(x, w, p), y);
+        }
+        self.store_lanes(ch, p, &block_sums(x, w, p), y);
     }
 
-    /// [`Out::store`] one value at a time.
-    fn store_lanes(
-        &self,
-        block: usize,
-        scale: &[f32; OC],
-        bias: &[f32],
-        p: usize,
-        sums: &[[i32; PX]; OC],
-        y: &mut [f32],
-    ) {
+    /// [`Out::block`]'s writing, one value at a time.
+    fn store_lanes(&self, ch: &Channels, p: usize, sums: &[[i32; PX]; OC], y: &mut [f32]) {
         let n = PX.min(self.pixels - p);
         for (j, row) in sums.iter().enumerate() {
-            let oc = block * OC + j;
+            let oc = ch.block * OC + j;
             if oc >= self.o {
                 break;
             }
@@ -432,7 +463,7 @@ impl Out<'_> {
                 } else {
                     oc * self.pixels + p + i
                 };
-                let mut r = s as f32 * scale[j] + bias[j];
+                let mut r = s as f32 * ch.scale[j] + ch.bias[j];
                 if let Some(res) = self.residual {
                     r += res[at];
                 }
@@ -445,9 +476,9 @@ impl Out<'_> {
     }
 }
 
-/// The sums of one block of 4 output channels x 8 pixels from `p` (a multiple of 8).
+/// The sums of one block of 4 output channels x 12 pixels from `p` (a multiple of 12).
 #[inline]
-fn block_sums(x: &Interleaved, w: &[i32], p: usize) -> [[i32; PX]; OC] {
+fn block_sums(x: &Interleaved, w: &[Quad], p: usize) -> [[i32; PX]; OC] {
     #[cfg(target_arch = "x86_64")]
     {
         sse::block_sums(x, w, p)
@@ -461,11 +492,11 @@ fn block_sums(x: &Interleaved, w: &[i32], p: usize) -> [[i32; PX]; OC] {
 /// The definition (and the form of every target but x86-64): per channel pair, every output
 /// channel's sum gains both products (what `pmaddwd` adds), in pair order.
 #[cfg(any(test, not(target_arch = "x86_64")))]
-fn block_sums_lanes(x: &Interleaved, w: &[i32], p: usize) -> [[i32; PX]; OC] {
+fn block_sums_lanes(x: &Interleaved, w: &[Quad], p: usize) -> [[i32; PX]; OC] {
     let mut acc = [[0i32; PX]; OC];
-    for (pair, wp) in w.chunks_exact(OC).enumerate() {
+    for (pair, wp) in w.iter().enumerate() {
         let row = &x.data[pair * x.stride + p / 4..][..PX / 4];
-        for (sums, &two) in acc.iter_mut().zip(wp) {
+        for (sums, &two) in acc.iter_mut().zip(&wp.0) {
             let (w0, w1) = (i32::from(two as i16), i32::from((two >> 16) as i16));
             for (i, s) in sums.iter_mut().enumerate() {
                 let lanes = &row[i / 4].0[2 * (i % 4)..][..2];
@@ -480,47 +511,106 @@ fn block_sums_lanes(x: &Interleaved, w: &[i32], p: usize) -> [[i32; PX]; OC] {
 mod sse {
     use core::arch::x86_64::*;
 
-    use super::{Interleaved, OC, Out, PX, Pair16};
+    use super::{Channels, Interleaved, OC, Out, PX, Pair16, Quad};
 
-    /// [`super::block_sums_lanes`] with the 8 sums in registers: `pmaddwd` gives each pair's
-    /// two products summed, as the lane form adds them.
-    pub(super) fn block_sums(x: &Interleaved, w: &[i32], p: usize) -> [[i32; PX]; OC] {
-        let pairs = w.len() / OC;
-        assert!(pairs > 0 && (pairs - 1) * x.stride + p / 4 + PX / 4 <= x.data.len());
-        // SAFETY: SSE2 is baseline on x86-64; every load is inside `w` and `x.data` (checked
-        // above: the last pair's two vectors from `p` end inside the data), and `Pair16` is
-        // 16-byte aligned, as the aligned loads need.
+    /// A block's sums in registers: `[output channel][4 pixels]`.
+    pub(super) type Vectors = [[__m128i; PX / 4]; OC];
+
+    /// One channel pair's products added to the 12 sums (`a{oc}{vector}`): the three pixel
+    /// vectors loaded, each output channel's weight pair broadcast from the block's weights at
+    /// byte offset `$w` (one `pshufd` per product: it is the copy `pmaddwd`'s destructive form
+    /// needs, so 3 instructions per 8 multiply-adds), the last channel's products taken in the
+    /// pixel vectors themselves; then the pixels' pointer to the next pair.
+    macro_rules! pair_step {
+        ($w:literal) => {
+            concat!(
+                "movdqa {x0}, xmmword ptr [{xp}]\n",
+                "movdqa {x1}, xmmword ptr [{xp} + 16]\n",
+                "movdqa {x2}, xmmword ptr [{xp} + 32]\n",
+                pair_step!(@oc $w, "0x00", a00, a01, a02),
+                pair_step!(@oc $w, "0x55", a10, a11, a12),
+                pair_step!(@oc $w, "0xAA", a20, a21, a22),
+                "pshufd {t}, xmmword ptr [{wp} + ", $w, "], 0xFF\n",
+                "pmaddwd {x0}, {t}\n",
+                "paddd {a30}, {x0}\n",
+                "pmaddwd {x1}, {t}\n",
+                "paddd {a31}, {x1}\n",
+                "pmaddwd {x2}, {t}\n",
+                "paddd {a32}, {x2}\n",
+                "add {xp}, {stride}\n",
+            )
+        };
+        (@oc $w:literal, $lane:literal, $s0:ident, $s1:ident, $s2:ident) => {
+            concat!(
+                pair_step!(@one $w, $lane, x0, $s0),
+                pair_step!(@one $w, $lane, x1, $s1),
+                pair_step!(@one $w, $lane, x2, $s2),
+            )
+        };
+        (@one $w:literal, $lane:literal, $x:ident, $sum:ident) => {
+            concat!(
+                "pshufd {t}, xmmword ptr [{wp} + ", $w, "], ", $lane, "\n",
+                "pmaddwd {t}, {", stringify!($x), "}\n",
+                "paddd {", stringify!($sum), "}, {t}\n",
+            )
+        };
+    }
+
+    /// [`super::block_sums_lanes`] with the 12 sums in registers, two channel pairs per step,
+    /// written out (compilers keep the broadcast weights in registers and then copy them, or
+    /// spill sums: 0.58 instructions per multiply-add against this loop's 0.40, counted).
+    /// `pmaddwd` adds each pair's two products, as the lane form does, in the same order.
+    #[inline(always)]
+    pub(super) fn block_vectors(x: &Interleaved, w: &[Quad], p: usize) -> Vectors {
+        let pairs = w.len();
+        assert!(pairs > 0 && pairs.is_multiple_of(2));
+        assert!((pairs - 1) * x.stride + p / 4 + PX / 4 <= x.data.len());
+        // SAFETY: SSE2 is baseline on x86-64. The loop reads `pairs` rows of 3 vectors from
+        // pixel `p` (inside `x.data`, checked above) and `pairs` weight quads (`w`); both are
+        // 16-byte aligned (`Pair16`, `Quad`), as the aligned loads and memory operands need.
+        // It writes only its register operands and the flags.
         unsafe {
-            let mut acc = [[_mm_setzero_si128(); 2]; OC];
-            // one pair's weights and 8 pixels, then the next pair's (the pointers step past
-            // the data after the last pair, never read there)
-            let (mut wp, mut row) = (w.as_ptr(), x.data.as_ptr().add(p / 4));
-            for _ in 0..pairs {
-                let w4 = _mm_loadu_si128(wp.cast());
-                let (x0, x1) = (
-                    _mm_load_si128(row.cast()),
-                    _mm_load_si128(row.add(1).cast()),
-                );
-                let splat = [
-                    _mm_shuffle_epi32::<0x00>(w4),
-                    _mm_shuffle_epi32::<0x55>(w4),
-                    _mm_shuffle_epi32::<0xAA>(w4),
-                    _mm_shuffle_epi32::<0xFF>(w4),
-                ];
-                for (acc, wj) in acc.iter_mut().zip(splat) {
-                    acc[0] = _mm_add_epi32(acc[0], _mm_madd_epi16(wj, x0));
-                    acc[1] = _mm_add_epi32(acc[1], _mm_madd_epi16(wj, x1));
-                }
-                wp = wp.wrapping_add(OC);
-                row = row.wrapping_add(x.stride);
-            }
-            let mut out = [[0i32; PX]; OC];
-            for (o, a) in out.iter_mut().zip(acc) {
-                _mm_storeu_si128(o.as_mut_ptr().cast(), a[0]);
-                _mm_storeu_si128(o.as_mut_ptr().add(4).cast(), a[1]);
-            }
-            out
+            let z = _mm_setzero_si128();
+            let [mut a00, mut a01, mut a02, mut a10, mut a11, mut a12] = [z; 6];
+            let [mut a20, mut a21, mut a22, mut a30, mut a31, mut a32] = [z; 6];
+            core::arch::asm!(
+                "2:",
+                pair_step!("0"),
+                pair_step!("16"),
+                "add {wp}, 32",
+                "dec {n}",
+                "jnz 2b",
+                a00 = inout(xmm_reg) a00, a01 = inout(xmm_reg) a01, a02 = inout(xmm_reg) a02,
+                a10 = inout(xmm_reg) a10, a11 = inout(xmm_reg) a11, a12 = inout(xmm_reg) a12,
+                a20 = inout(xmm_reg) a20, a21 = inout(xmm_reg) a21, a22 = inout(xmm_reg) a22,
+                a30 = inout(xmm_reg) a30, a31 = inout(xmm_reg) a31, a32 = inout(xmm_reg) a32,
+                x0 = out(xmm_reg) _, x1 = out(xmm_reg) _, x2 = out(xmm_reg) _,
+                t = out(xmm_reg) _,
+                xp = inout(reg) x.data.as_ptr().add(p / 4) => _,
+                wp = inout(reg) w.as_ptr() => _,
+                n = inout(reg) pairs / 2 => _,
+                stride = in(reg) x.stride * size_of::<Pair16>(),
+                options(nostack, readonly),
+            );
+            [
+                [a00, a01, a02],
+                [a10, a11, a12],
+                [a20, a21, a22],
+                [a30, a31, a32],
+            ]
         }
+    }
+
+    /// [`block_vectors`] as integers.
+    pub(super) fn block_sums(x: &Interleaved, w: &[Quad], p: usize) -> [[i32; PX]; OC] {
+        let mut out = [[0i32; PX]; OC];
+        for (o, vectors) in out.iter_mut().zip(block_vectors(x, w, p)) {
+            for (four, v) in o.chunks_exact_mut(4).zip(vectors) {
+                // SAFETY: SSE2 is baseline on x86-64; the store writes the 4 values of `four`.
+                unsafe { _mm_storeu_si128(four.as_mut_ptr().cast(), v) };
+            }
+        }
+        out
     }
 
     /// [`super::interleave_lanes`] 8 pixels at a time; returns the pixels done (the rest is
@@ -533,7 +623,7 @@ mod sse {
         levels: f32,
         dst: &mut [Pair16],
     ) -> usize {
-        let n = even.len() / PX * PX;
+        let n = even.len() / 8 * 8;
         assert!(odd.is_none_or(|o| o.len() == even.len()) && dst.len() * 4 >= n);
         // SAFETY: SSE2 is baseline on x86-64; the loads read `even`/`odd` below `n`, the
         // stores write `dst` below `n / 4` (checked above), aligned as `Pair16` is.
@@ -545,7 +635,7 @@ mod sse {
                 _mm_cvtps_epi32(_mm_min_ps(_mm_max_ps(v, lo), hi))
             };
             let out = dst.as_mut_ptr().cast::<__m128i>();
-            for p in (0..n).step_by(PX) {
+            for p in (0..n).step_by(8) {
                 let e =
                     _mm_packs_epi32(level(even.as_ptr().add(p)), level(even.as_ptr().add(p + 4)));
                 let o = match odd {
@@ -602,36 +692,53 @@ mod sse {
         4 * blocks
     }
 
-    /// [`super::Out::store_lanes`] for 4 whole channels x 8 pixels, 4 values at a time: the
-    /// same conversion, multiply, adds and clamp.
-    pub(super) fn store(
-        out: &Out,
-        scale: &[f32; OC],
-        bias: &[f32],
-        first: usize,
-        p: usize,
-        sums: &[[i32; PX]; OC],
-        y: &mut [f32],
-    ) {
+    /// [`super::Out::store_lanes`] for a whole block (4 output channels x 12 pixels), 4 values
+    /// at a time: the same conversion, multiply, adds and clamp. Channels last, each pixel's 4
+    /// channels are transposed into one vector after the bias, so the residual (of the output's
+    /// layout) and the store take 4 neighbours.
+    #[inline(always)]
+    pub(super) fn store(out: &Out, ch: &Channels, p: usize, sums: Vectors, y: &mut [f32]) {
+        let first = ch.block * OC;
         assert!(first + OC <= out.o && p + PX <= out.pixels && y.len() == out.o * out.pixels);
-        assert!(bias.len() >= OC && out.residual.is_none_or(|r| r.len() == y.len()));
-        // SAFETY: SSE2 is baseline on x86-64; the stores (and residual loads) are at
-        // `(first + j) * pixels + p + 8` at most, inside `y` (checked above).
+        assert!(ch.bias.len() >= OC && out.residual.is_none_or(|r| r.len() == y.len()));
+        // SAFETY: SSE2 is baseline on x86-64. Every store (and residual load) takes 4 values
+        // from `at`, which is at most `(first + 3) * pixels + p + 8` (planes) or `(p + 11) * o
+        // + first` (channels last), so it ends inside `y` (checked above).
         unsafe {
-            for (j, row) in sums.iter().enumerate() {
-                let at = (first + j) * out.pixels + p;
-                let (s, b) = (_mm_set1_ps(scale[j]), _mm_set1_ps(bias[j]));
-                for half in 0..2 {
-                    let i = at + 4 * half;
-                    let v = _mm_loadu_si128(row.as_ptr().add(4 * half).cast());
-                    let mut r = _mm_add_ps(_mm_mul_ps(_mm_cvtepi32_ps(v), s), b);
-                    if let Some(res) = out.residual {
-                        r = _mm_add_ps(r, _mm_loadu_ps(res.as_ptr().add(i)));
+            let clamp = out.clamp.map(|(lo, hi)| (_mm_set1_ps(lo), _mm_set1_ps(hi)));
+            let mut finish = |mut r: __m128, at: usize| {
+                if let Some(res) = out.residual {
+                    r = _mm_add_ps(r, _mm_loadu_ps(res.as_ptr().add(at)));
+                }
+                if let Some((lo, hi)) = clamp {
+                    r = _mm_min_ps(_mm_max_ps(r, lo), hi);
+                }
+                _mm_storeu_ps(y.as_mut_ptr().add(at), r);
+            };
+            let scaled: [[__m128; PX / 4]; OC] = core::array::from_fn(|j| {
+                let (s, b) = (_mm_set1_ps(ch.scale[j]), _mm_set1_ps(ch.bias[j]));
+                sums[j].map(|v| _mm_add_ps(_mm_mul_ps(_mm_cvtepi32_ps(v), s), b))
+            });
+            if out.channels_last {
+                for q in 0..PX / 4 {
+                    let [r0, r1, r2, r3] = scaled.map(|vectors| vectors[q]);
+                    let (t0, t1) = (_mm_unpacklo_ps(r0, r1), _mm_unpacklo_ps(r2, r3));
+                    let (t2, t3) = (_mm_unpackhi_ps(r0, r1), _mm_unpackhi_ps(r2, r3));
+                    let pixels = [
+                        _mm_movelh_ps(t0, t1),
+                        _mm_movehl_ps(t1, t0),
+                        _mm_movelh_ps(t2, t3),
+                        _mm_movehl_ps(t3, t2),
+                    ];
+                    for (i, r) in pixels.into_iter().enumerate() {
+                        finish(r, (p + 4 * q + i) * out.o + first);
                     }
-                    if let Some((lo, hi)) = out.clamp {
-                        r = _mm_min_ps(_mm_max_ps(r, _mm_set1_ps(lo)), _mm_set1_ps(hi));
+                }
+            } else {
+                for (j, vectors) in scaled.iter().enumerate() {
+                    for (q, &r) in vectors.iter().enumerate() {
+                        finish(r, (first + j) * out.pixels + p + 4 * q);
                     }
-                    _mm_storeu_ps(y.as_mut_ptr().add(i), r);
                 }
             }
         }
@@ -841,7 +948,7 @@ mod tests {
                 "k {k}: {} vs {want}",
                 y[0]
             );
-            let q = op.packed.iter().map(|&two| {
+            let q = op.packed.iter().flat_map(|quad| quad.0).map(|two| {
                 i64::from((two as i16).unsigned_abs())
                     + i64::from(((two >> 16) as i16).unsigned_abs())
             });
@@ -911,6 +1018,41 @@ mod tests {
                     block_sums_lanes(&xi, &op.packed, p),
                     "k {k} n {n} p {p}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn the_sse_block_and_store_are_the_lane_forms_bit_for_bit() {
+        // whole and partial blocks of channels and pixels; planes and channels-last output;
+        // with and without the residual and the clamp
+        for (k, o, n) in [
+            (24, 8, 36),
+            (96, 34, 48),
+            (17, 17, 29),
+            (32, 4, 12),
+            (3, 1, 5),
+        ] {
+            let (x, w) = (values(k * n, 0.25), values(o * k, 2.5));
+            let (b, r) = (values(o, 4.0), values(o * n, 7.0));
+            for (residual, clamp, last) in [
+                (false, None, false),
+                (true, Some((0.0, 6.0)), false),
+                (false, None, true),
+                (true, Some((-0.5, 0.5)), true),
+            ] {
+                let op = Pointwise::new(k, o, &w, &b, residual, clamp)
+                    .unwrap()
+                    .with_layout(false, false, last);
+                let res = residual.then_some(&r[..]);
+                let (mut fast, mut slow) = (vec![0.0f32; o * n], vec![1.0f32; o * n]);
+                op.run(&x, res, &mut fast).unwrap();
+                op.run_lanes(&x, res, &mut slow).unwrap();
+                let same = fast
+                    .iter()
+                    .zip(&slow)
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "k {k} o {o} n {n} residual {residual} last {last}");
             }
         }
     }
