@@ -1,10 +1,11 @@
 //! 3x3 depthwise convolution, f32, one pass per channel plane (CHW) or per image row (HWC), with
 //! the bias and an optional clamp (ReLU6) in the same pass.
 //!
-//! The input is first copied into a zero-padded scratch plane, so every tap of the inner loop
-//! reads a plain contiguous run and the compiler vectorises it (AVX2 here, SSE on the NAO).
-//! For a stride-2 conv the padded plane is split into its four row/column-parity phases, which
-//! turns the strided taps into contiguous ones too.
+//! CHW: the input is first copied into a zero-padded scratch plane, so every tap of the inner
+//! loop reads a plain contiguous run and the compiler vectorises it (AVX2 here, SSE on the
+//! NAO). For a stride-2 conv the padded plane is split into its four row/column-parity phases,
+//! which turns the strided taps into contiguous ones too. HWC: the input is read where it is,
+//! a group of channels at a time, the taps in the padding skipped at the border.
 
 use std::cell::RefCell;
 
@@ -158,7 +159,7 @@ unsafe fn dispatch_avx2_fma(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Ve
 fn run_layout<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>)) {
     match a.g.layout {
         Layout::Chw => chw::<FMA>(a, y, scratch),
-        Layout::Hwc => hwc::<FMA>(a, y, &mut scratch.0),
+        Layout::Hwc => hwc::<FMA>(a, y),
     }
 }
 
@@ -239,60 +240,141 @@ fn chw<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f3
         }
         let out = &mut y[ch * oh * ow..][..oh * ow];
         for (oy, o) in out.chunks_exact_mut(ow).enumerate() {
-            o.copy_from_slice(&flat[oy * qw..][..ow]);
-            clamp(o, a.clamp);
+            copy_clamped(o, &flat[oy * qw..][..ow], a.clamp);
         }
     }
 }
 
-/// HWC: one output pixel at a time, 8 channels at a time in registers.
+/// HWC: `L` channels at a time (4 on SSE, 8 with AVX2), their 9 taps' weights held in
+/// registers over the whole image; per output pixel, 9 multiply-adds of `L` lanes from the
+/// bias in tap order, then the clamp. The input is read where it is: along each output row,
+/// the pixels whose taps are all inside the image take them unchecked from three row
+/// pointers, the ones at the border skip the taps in the padding (zeros). The channels past
+/// the last whole group, one at a time.
 #[inline(always)]
-fn hwc<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut Vec<f32>) {
-    const LANES: usize = 8;
+fn hwc<const FMA: bool>(a: &Args, y: &mut [f32]) {
+    if FMA {
+        hwc_lanes::<FMA, 8>(a, y)
+    } else {
+        hwc_lanes::<FMA, 4>(a, y)
+    }
+}
+
+#[inline(always)]
+fn hwc_lanes<const FMA: bool, const L: usize>(a: &Args, y: &mut [f32]) {
     let g = a.g;
     let (c, s) = (g.channels, g.stride);
     let ([h, w], [oh, ow]) = (g.input_hw, g.output_hw);
-    let [ph, pw] = g.padded();
     let [pt, pl] = g.pad_before;
-    let plane = zeroed(scratch, ph * pw * c);
-    for r in 0..h {
-        plane[((r + pt) * pw + pl) * c..][..w * c].copy_from_slice(&a.x[r * w * c..][..w * c]);
-    }
-    let lanes8 = |v: &[f32], at: usize| -> [f32; LANES] { v[at..at + LANES].try_into().unwrap() };
-    for oy in 0..oh {
-        let rows: [&[f32]; 3] =
-            core::array::from_fn(|ky| &plane[(oy * s + ky) * pw * c..][..pw * c]);
-        for (ox, o) in y[oy * ow * c..][..ow * c].chunks_exact_mut(c).enumerate() {
-            let base = ox * s * c;
-            let mut c0 = 0;
-            while c0 + LANES <= c {
-                let mut acc = lanes8(a.bias, c0);
-                for (ky, row) in rows.iter().enumerate() {
-                    for kx in 0..3 {
-                        let src = lanes8(row, base + kx * c + c0);
-                        let k = lanes8(a.kernel, (ky * 3 + kx) * c + c0);
-                        for j in 0..LANES {
-                            acc[j] = madd::<FMA>(k[j], src[j], acc[j]);
+    assert!(a.x.len() == h * w * c && y.len() == oh * ow * c);
+    assert!(a.kernel.len() == 9 * c && a.bias.len() == c);
+    // the input at tap t of output (oy, ox), if not in the padding
+    let tap = |oy: usize, ox: usize, t: usize| {
+        let r = (oy * s + t / 3).checked_sub(pt)?;
+        let col = (ox * s + t % 3).checked_sub(pl)?;
+        (r < h && col < w).then_some((r * w + col) * c)
+    };
+    // the outputs whose 3 taps along an axis of n inputs are all inside: o * s >= pad and
+    // o * s - pad + 2 < n
+    let inner = |pad: usize, n: usize, outs: usize| {
+        let first = pad.div_ceil(s);
+        let end = if n + pad >= 3 {
+            ((n + pad - 3) / s + 1).min(outs)
+        } else {
+            0
+        };
+        first..end.max(first)
+    };
+    let (rows_in, cols_in) = (inner(pt, h, oh), inner(pl, w, ow));
+    let groups = c / L;
+    let lanes = |v: &[f32], at: usize| -> [f32; L] { v[at..at + L].try_into().unwrap() };
+    for c0 in (0..groups).map(|group| group * L) {
+        let k: [[f32; L]; 9] = core::array::from_fn(|t| lanes(a.kernel, t * c + c0));
+        let bias = lanes(a.bias, c0);
+        for oy in 0..oh {
+            let row_in = rows_in.contains(&oy);
+            let border = match row_in {
+                true => (0..cols_in.start).chain(cols_in.end..ow),
+                false => (0..ow).chain(ow..ow),
+            };
+            for ox in border {
+                let mut acc = bias;
+                for (t, kt) in k.iter().enumerate() {
+                    if let Some(at) = tap(oy, ox, t) {
+                        let src = lanes(a.x, at + c0);
+                        for j in 0..L {
+                            acc[j] = madd::<FMA>(kt[j], src[j], acc[j]);
                         }
                     }
                 }
-                o[c0..c0 + LANES].copy_from_slice(&acc);
-                c0 += LANES;
+                clamp(&mut acc, a.clamp);
+                y[(oy * ow + ox) * c + c0..][..L].copy_from_slice(&acc);
             }
-            for ch in c0..c {
-                let mut acc = a.bias[ch];
-                for (ky, row) in rows.iter().enumerate() {
-                    for kx in 0..3 {
-                        acc = madd::<FMA>(
-                            a.kernel[(ky * 3 + kx) * c + ch],
-                            row[base + kx * c + ch],
-                            acc,
-                        );
+            if !row_in || cols_in.is_empty() {
+                continue;
+            }
+            // the interior pixels: tap (ky, kx) of the i-th one is at rows[ky] + i s c + kx c
+            let first = ((oy * s - pt) * w + cols_in.start * s - pl) * c + c0;
+            let last = first + ((2 * w + 2) * c) + (cols_in.len() - 1) * s * c + L;
+            assert!(last <= a.x.len());
+            let mut rows: [*const f32; 3] =
+                core::array::from_fn(|ky| a.x[first + ky * w * c..].as_ptr());
+            let at = (oy * ow + cols_in.start) * c + c0;
+            assert!(at + (cols_in.len() - 1) * c + L <= y.len());
+            let mut out = y[at..].as_mut_ptr();
+            for _ in cols_in.clone() {
+                let mut acc = bias;
+                for (row, kr) in rows.iter().zip(k.chunks_exact(3)) {
+                    for (kx, kt) in kr.iter().enumerate() {
+                        // SAFETY: at most the last interior pixel's last tap, which ends at
+                        // `last` <= x.len() (checked above)
+                        let src = unsafe { row.add(kx * c).cast::<[f32; L]>().read_unaligned() };
+                        for j in 0..L {
+                            acc[j] = madd::<FMA>(kt[j], src[j], acc[j]);
+                        }
                     }
                 }
-                o[ch] = acc;
+                clamp(&mut acc, a.clamp);
+                // SAFETY: at most the last interior pixel's L outputs, inside `y` (above)
+                unsafe { out.cast::<[f32; L]>().write_unaligned(acc) };
+                // the next interior pixel's (past the last one's only when done)
+                out = out.wrapping_add(c);
+                rows = rows.map(|row| row.wrapping_add(s * c));
             }
-            clamp(o, a.clamp);
+        }
+    }
+    for ch in groups * L..c {
+        for oy in 0..oh {
+            for ox in 0..ow {
+                let mut acc = a.bias[ch];
+                for t in 0..9 {
+                    if let Some(at) = tap(oy, ox, t) {
+                        acc = madd::<FMA>(a.kernel[t * c + ch], a.x[at + ch], acc);
+                    }
+                }
+                let o = &mut y[(oy * ow + ox) * c + ch..][..1];
+                o[0] = acc;
+                clamp(o, a.clamp);
+            }
+        }
+    }
+}
+
+/// `src` into `dst`, clamped as [`clamp`] does, in one pass (a row copy, then the clamp,
+/// cost a libc call and a second pass per row).
+#[inline(always)]
+fn copy_clamped(dst: &mut [f32], src: &[f32], lo_hi: Option<(f32, f32)>) {
+    match lo_hi {
+        Some((lo, hi)) => {
+            for (d, &v) in dst.iter_mut().zip(src) {
+                let x = if v < lo { lo } else { v };
+                *d = if x > hi { hi } else { x };
+            }
+        }
+        None => {
+            for (d, &v) in dst.iter_mut().zip(src) {
+                *d = v;
+            }
         }
     }
 }
