@@ -62,6 +62,7 @@ const DEPTHWISE_AND_RESIZES: Replaced = Replaced {
     clamps: 17,
     resizes: 3,
     pointwise: 0,
+    convs: 0,
 };
 
 #[test]
@@ -75,11 +76,14 @@ fn movenet_with_refsense_kernels_gives_tracts_keypoints_on_real_frames() {
 #[test]
 fn movenet_with_every_refsense_kernel_finds_tracts_keypoints_within_a_pixel() {
     // What the NAO runs: the 1x1 convs too, in 16-bit integers (48 of MoveNet's 50 matrix
-    // products; the first conv, a 3x3, and the one-channel centre head stay tract's). Reduced precision moves a keypoint by hundredths of a pixel, except where
+    // products), and the first conv, a 3x3, as its patches and a 1x1 conv of 27 channels (the
+    // one-channel centre head stays tract's). Reduced precision moves a keypoint by
+    // hundredths of a pixel, except where
     // two heatmap cells nearly tie and the other one wins: then by a cell (4 px) or more, and
     // the score is the other cell's. Issue #15's bound: a mean error <= 1 px at 192x192.
     let all = Replaced {
         pointwise: 48,
+        convs: 1,
         ..DEPTHWISE_AND_RESIZES
     };
     let (mut sum, mut n, mut within) = (0.0f64, 0usize, 0usize);
@@ -164,12 +168,22 @@ fn both_ways_with(model: TypedModel, input: Tensor, kernels: Kernels) -> (Replac
     (replaced, max_abs(&a, &b), scale)
 }
 
-#[allow(clippy::too_many_arguments)]
 fn depthwise_model(
     fmt: DataFormat,
     c: usize,
-    h: usize,
-    w: usize,
+    [h, w]: [usize; 2],
+    padding: PaddingSpec,
+    stride: usize,
+    relu6: bool,
+) -> (TypedModel, Tensor) {
+    conv_model(fmt, [c, c, c], [h, w], padding, stride, relu6)
+}
+
+/// A 3x3 conv of `c` -> `o` channels in `group`s as tract's `Conv` op, optionally with a ReLU6.
+fn conv_model(
+    fmt: DataFormat,
+    [c, o, group]: [usize; 3],
+    [h, w]: [usize; 2],
     padding: PaddingSpec,
     stride: usize,
     relu6: bool,
@@ -184,11 +198,11 @@ fn depthwise_model(
     let k = model
         .add_const(
             "k",
-            Tensor::from_shape(&[c, 1, 3, 3], &values(9 * c, 5.0)).unwrap(),
+            Tensor::from_shape(&[o, c / group, 3, 3], &values(9 * o * c / group, 5.0)).unwrap(),
         )
         .unwrap();
     let b = model
-        .add_const("b", Tensor::from_shape(&[c], &values(c, 9.0)).unwrap())
+        .add_const("b", Tensor::from_shape(&[o], &values(o, 9.0)).unwrap())
         .unwrap();
     let pool_spec = PoolSpec {
         data_format: fmt,
@@ -197,12 +211,12 @@ fn depthwise_model(
         dilations: None,
         strides: Some(tvec!(stride, stride)),
         input_channels: c,
-        output_channels: c,
+        output_channels: o,
     };
     let conv = Conv {
         pool_spec,
         kernel_fmt: KernelFormat::OIHW,
-        group: c,
+        group,
         q_params: None,
     };
     let mut y = model.wire_node("dw", conv, &[x, k, b]).unwrap();
@@ -235,7 +249,7 @@ fn depthwise_convs_built_from_tracts_conv_op_give_tracts_answers() {
                     for relu6 in [false, true] {
                         let what = format!("{fmt:?} c={c} {h}x{w} {padding:?} s{stride} {relu6}");
                         let (model, input) =
-                            depthwise_model(fmt, c, h, w, padding.clone(), stride, relu6);
+                            depthwise_model(fmt, c, [h, w], padding.clone(), stride, relu6);
                         let (replaced, d) = both_ways(model, input);
                         assert_eq!(replaced.depthwise, 1, "{what}: {replaced:?}");
                         assert_eq!(replaced.clamps, usize::from(relu6), "{what}: {replaced:?}");
@@ -247,6 +261,51 @@ fn depthwise_convs_built_from_tracts_conv_op_give_tracts_answers() {
         }
     }
     assert_eq!(n, 96);
+}
+
+#[test]
+fn three_by_three_convs_built_from_tracts_conv_op_give_tracts_answers() {
+    // channels-last input, group 1: MoveNet's first conv (3 -> 32, stride 2, padding after)
+    // and others; over CHW, or in groups, they stay tract's
+    let mut n = 0;
+    for (c, o) in [(3, 32), (3, 5), (8, 4), (1, 17)] {
+        for [h, w] in [[12, 12], [7, 10], [3, 3], [16, 9]] {
+            for padding in [
+                PaddingSpec::Explicit(tvec!(0, 0), tvec!(1, 1)),
+                PaddingSpec::SameUpper,
+                PaddingSpec::Valid,
+            ] {
+                for stride in [1, 2] {
+                    for relu6 in [false, true] {
+                        let what = format!("{c}->{o} {h}x{w} {padding:?} s{stride} {relu6}");
+                        let shape = [c, o, 1];
+                        let (model, input) = conv_model(
+                            DataFormat::NHWC,
+                            shape,
+                            [h, w],
+                            padding.clone(),
+                            stride,
+                            relu6,
+                        );
+                        let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
+                        assert_eq!(replaced.convs, 1, "{what}: {replaced:?}");
+                        assert_eq!(replaced.pointwise, 0, "{what}: {replaced:?}");
+                        // as the 1x1 convs' test: 9 c products of weights and inputs up to 3
+                        let tol = 1e-4 * (9 * c) as f32 * 9.0;
+                        assert!(d <= tol, "{what}: max abs diff {d}, tolerance {tol}");
+                        n += 1;
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(n, 4 * 4 * 3 * 2 * 2);
+    for (fmt, shape) in [(DataFormat::NCHW, [3, 8, 1]), (DataFormat::NHWC, [4, 8, 2])] {
+        let (model, input) = conv_model(fmt, shape, [9, 9], PaddingSpec::SameUpper, 1, true);
+        let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
+        assert_eq!(replaced.convs, 0, "{fmt:?} {shape:?}");
+        assert!(d < 1e-4, "{fmt:?} {shape:?}: {d}");
+    }
 }
 
 /// A 1x1 conv as MoveNet's decluttered graph has it: tract's `EinSum` with `axes` (input

@@ -10,6 +10,8 @@
 //!   need about one instruction per multiply-add). Reduced precision: keypoints move by
 //!   hundredths of a pixel except at near-ties of two heatmap cells (`tests/kernels.rs`);
 //!   `REFSENSE_POINTWISE=tract` keeps tract's f32 kernels;
+//! - on a CPU without FMA, the first conv (3x3 over the image, group 1) too: as its input's
+//!   3x3 patches ([`im2col::Im2col3x3`]) and a 1x1 conv of 27 channels in those integers;
 //! - a binary op's constant operand whose values are all equal becomes a one-element constant,
 //!   so tract runs it as a by-scalar op: MoveNet's input scaling `x * [1/127.5; 3]` went
 //!   through tract's generic broadcasting path at 1 ms a frame.
@@ -21,10 +23,12 @@
 //! and the tests compare the whole plan against tract's own on real frames.
 
 pub mod depthwise;
+pub mod im2col;
 pub mod pointwise;
 pub mod resize;
 
 // One rewrite pass per file, the graph questions they share, and the kernel ops' helpers.
+mod conv_pass;
 mod depthwise_pass;
 mod graph;
 mod op;
@@ -34,6 +38,7 @@ mod uniform_consts;
 
 use tract_onnx::prelude::*;
 
+use conv_pass::replace_convs;
 use depthwise_pass::{depthwise_convs, replace_depthwise};
 use op::{eval_f32, f32_output_fact};
 use pointwise_pass::replace_pointwise;
@@ -64,15 +69,22 @@ pub struct Replaced {
     pub resizes: usize,
     /// 1x1 convs (with their bias, residual add and clamp)
     pub pointwise: usize,
+    /// 3x3 convs of group 1 (with their clamp), as patches and a 1x1 conv
+    pub convs: usize,
 }
 
 impl std::fmt::Display for Replaced {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "{} depthwise convs ({} with their clamp), {} 1x1 convs, {} resizes, {} uniform \
-             constants",
-            self.depthwise, self.clamps, self.pointwise, self.resizes, self.uniform_consts
+            "{} depthwise convs ({} with their clamp), {} 1x1 convs, {} 3x3 convs as patches, \
+             {} resizes, {} uniform constants",
+            self.depthwise,
+            self.clamps,
+            self.pointwise,
+            self.convs,
+            self.resizes,
+            self.uniform_consts
         )
     }
 }
@@ -91,6 +103,7 @@ pub fn optimize(mut model: TypedModel, kernels: Kernels) -> TractResult<(TypedMo
     }
     let convs = depthwise_convs(&model)?;
     if pointwise_wanted(kernels)? {
+        replaced.convs = replace_convs(&mut model)?;
         replaced.pointwise = replace_pointwise(&mut model)?;
     }
     model.optimize()?;

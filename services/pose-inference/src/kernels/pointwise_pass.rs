@@ -91,17 +91,27 @@ fn tail(
             t.last = next.id;
         }
     }
-    if let Some((max, 0)) = sole_consumer(model, OutletId::new(t.last, 0))
-        && let Some(max) = bin_op::<Max>(max)
-        && let Some(lo) = scalar_const(model, max.inputs[1])
-        && let Some((min, 0)) = sole_consumer(model, OutletId::new(max.id, 0))
-        && let Some(min) = bin_op::<Min>(min)
-        && let Some(hi) = scalar_const(model, min.inputs[1])
-    {
-        t.clamp = Some((lo, hi));
-        t.last = min.id;
+    if let Some((clamp, last)) = clamp_after(model, t.last) {
+        t.clamp = Some(clamp);
+        t.last = last;
     }
     Some(t)
+}
+
+/// The `max` then `min` by constants that follow node `id`'s output, if they do (alone): the
+/// bounds and the `min` node.
+pub(super) fn clamp_after(model: &TypedModel, id: usize) -> Option<((f32, f32), usize)> {
+    let (max, 0) = sole_consumer(model, OutletId::new(id, 0))? else {
+        return None;
+    };
+    let max = bin_op::<Max>(max)?;
+    let lo = scalar_const(model, max.inputs[1])?;
+    let (min, 0) = sole_consumer(model, OutletId::new(max.id, 0))? else {
+        return None;
+    };
+    let min = bin_op::<Min>(min)?;
+    let hi = scalar_const(model, min.inputs[1])?;
+    Some(((lo, hi), min.id))
 }
 
 pub(super) fn replace_pointwise(model: &mut TypedModel) -> TractResult<usize> {
