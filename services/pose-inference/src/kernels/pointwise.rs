@@ -234,15 +234,7 @@ impl Pointwise {
             (m / self.x_levels as f32, self.x_levels as f32 / m)
         };
         SCRATCH.with_borrow_mut(|scratch| {
-            let levels = self.x_levels as f32;
-            let xi = Interleaved::fill(
-                scratch,
-                x,
-                [k, pixels],
-                inv,
-                levels,
-                self.input_channels_last,
-            );
+            let xi = Interleaved::fill(scratch, x, [k, pixels], inv, self.input_channels_last);
             let rows = pair_rows(k);
             let out = Out {
                 o,
@@ -309,7 +301,6 @@ impl<'a> Interleaved<'a> {
         x: &[f32],
         [k, pixels]: [usize; 2],
         inv: f32,
-        levels: f32,
         channels_last: bool,
     ) -> Interleaved<'a> {
         let stride = pixels.div_ceil(PX) * PX / 4;
@@ -318,17 +309,17 @@ impl<'a> Interleaved<'a> {
         if channels_last {
             for (p, values) in x.chunks_exact(k).enumerate() {
                 #[cfg(target_arch = "x86_64")]
-                let done = sse::pixel_pairs(values, inv, levels, scratch, p, stride);
+                let done = sse::pixel_pairs(values, inv, scratch, p, stride);
                 #[cfg(not(target_arch = "x86_64"))]
                 let done = 0;
-                pixel_pairs_lanes(values, done, inv, levels, scratch, p, stride);
+                pixel_pairs_lanes(values, done, inv, scratch, p, stride);
             }
         } else {
             for pair in 0..k.div_ceil(2) {
                 let even = &x[2 * pair * pixels..][..pixels];
                 let odd = (2 * pair + 1 < k).then(|| &x[(2 * pair + 1) * pixels..][..pixels]);
                 let dst = &mut scratch[pair * stride..(pair + 1) * stride];
-                interleave(even, odd, inv, levels, dst);
+                interleave(even, odd, inv, dst);
             }
         }
         Interleaved {
@@ -344,32 +335,33 @@ fn pixel_pairs_lanes(
     values: &[f32],
     from: usize,
     inv: f32,
-    levels: f32,
     scratch: &mut [Pair16],
     p: usize,
     stride: usize,
 ) {
     for (pair, two) in values.chunks(2).enumerate().skip(from) {
         let lanes = &mut scratch[pair * stride + p / 4].0[2 * (p % 4)..][..2];
-        lanes[0] = to_level(two[0], inv, levels);
-        lanes[1] = two.get(1).map_or(0, |&v| to_level(v, inv, levels));
+        lanes[0] = to_level(two[0], inv);
+        lanes[1] = two.get(1).map_or(0, |&v| to_level(v, inv));
     }
 }
 
-/// The integer an input value becomes: scaled, clamped to `levels`, rounded to nearest
-/// (ties to even, as SSE's conversion does).
+/// The integer an input value becomes: scaled, rounded to nearest (ties to even, as SSE's
+/// conversion does). No clamp is needed: `|v| <= m` (the input's largest magnitude) and `inv =
+/// x_levels / m` rounded, so `|v * inv| <= x_levels (1 + 2^-24)^2 < x_levels + 1/2`, which
+/// rounds to at most `x_levels`.
 #[inline]
-fn to_level(v: f32, inv: f32, levels: f32) -> i16 {
-    (v * inv).clamp(-levels, levels).round_ties_even() as i16
+fn to_level(v: f32, inv: f32) -> i16 {
+    (v * inv).round_ties_even() as i16
 }
 
 /// Two channels' planes into `[pixel][2]` integers; pixels past the planes stay 0.
-fn interleave(even: &[f32], odd: Option<&[f32]>, inv: f32, levels: f32, dst: &mut [Pair16]) {
+fn interleave(even: &[f32], odd: Option<&[f32]>, inv: f32, dst: &mut [Pair16]) {
     #[cfg(target_arch = "x86_64")]
-    let done = sse::interleave_blocks(even, odd, inv, levels, dst);
+    let done = sse::interleave_blocks(even, odd, inv, dst);
     #[cfg(not(target_arch = "x86_64"))]
     let done = 0;
-    interleave_lanes(even, odd, inv, levels, dst, done..even.len());
+    interleave_lanes(even, odd, inv, dst, done..even.len());
 }
 
 /// [`interleave`] one pixel at a time, for `pixels`.
@@ -377,14 +369,13 @@ fn interleave_lanes(
     even: &[f32],
     odd: Option<&[f32]>,
     inv: f32,
-    levels: f32,
     dst: &mut [Pair16],
     pixels: std::ops::Range<usize>,
 ) {
     for p in pixels {
         let lanes = &mut dst[p / 4].0[2 * (p % 4)..][..2];
-        lanes[0] = to_level(even[p], inv, levels);
-        lanes[1] = odd.map_or(0, |o| to_level(o[p], inv, levels));
+        lanes[0] = to_level(even[p], inv);
+        lanes[1] = odd.map_or(0, |o| to_level(o[p], inv));
     }
 }
 
@@ -614,13 +605,12 @@ mod sse {
     }
 
     /// [`super::interleave_lanes`] 8 pixels at a time; returns the pixels done (the rest is
-    /// the lane form's). Clamped, then converted with the default rounding (to nearest, ties
-    /// to even): the lane form's [`super::to_level`].
+    /// the lane form's). Converted with the default rounding (to nearest, ties to even): the
+    /// lane form's [`super::to_level`].
     pub(super) fn interleave_blocks(
         even: &[f32],
         odd: Option<&[f32]>,
         inv: f32,
-        levels: f32,
         dst: &mut [Pair16],
     ) -> usize {
         let n = even.len() / 8 * 8;
@@ -628,12 +618,8 @@ mod sse {
         // SAFETY: SSE2 is baseline on x86-64; the loads read `even`/`odd` below `n`, the
         // stores write `dst` below `n / 4` (checked above), aligned as `Pair16` is.
         unsafe {
-            let (vinv, hi) = (_mm_set1_ps(inv), _mm_set1_ps(levels));
-            let lo = _mm_set1_ps(-levels);
-            let level = |p: *const f32| {
-                let v = _mm_mul_ps(_mm_loadu_ps(p), vinv);
-                _mm_cvtps_epi32(_mm_min_ps(_mm_max_ps(v, lo), hi))
-            };
+            let vinv = _mm_set1_ps(inv);
+            let level = |p: *const f32| _mm_cvtps_epi32(_mm_mul_ps(_mm_loadu_ps(p), vinv));
             let out = dst.as_mut_ptr().cast::<__m128i>();
             for p in (0..n).step_by(8) {
                 let e =
@@ -655,7 +641,6 @@ mod sse {
     pub(super) fn pixel_pairs(
         values: &[f32],
         inv: f32,
-        levels: f32,
         scratch: &mut [Pair16],
         p: usize,
         stride: usize,
@@ -666,11 +651,8 @@ mod sse {
         // stores write pair rows below `4 * blocks` at pixel `p` (checked above), as `i32`
         // without alignment.
         unsafe {
-            let (vinv, hi, lo) = (_mm_set1_ps(inv), _mm_set1_ps(levels), _mm_set1_ps(-levels));
-            let level = |at: *const f32| {
-                let v = _mm_mul_ps(_mm_loadu_ps(at), vinv);
-                _mm_cvtps_epi32(_mm_min_ps(_mm_max_ps(v, lo), hi))
-            };
+            let vinv = _mm_set1_ps(inv);
+            let level = |at: *const f32| _mm_cvtps_epi32(_mm_mul_ps(_mm_loadu_ps(at), vinv));
             let base = scratch.as_mut_ptr();
             for b in 0..blocks {
                 let at = values.as_ptr().add(8 * b);
@@ -960,6 +942,32 @@ mod tests {
     }
 
     #[test]
+    fn the_largest_input_becomes_its_level_without_a_clamp() {
+        // the bound `to_level` relies on: the largest magnitude m, scaled by levels / m
+        // rounded, rounds to levels exactly (never levels + 1), over magnitudes from tiny to
+        // huge and every level up to 32767
+        let mut m = 1e-30f32;
+        while m < 1e30 {
+            for levels in [1, 2, 255, 4095, 9000, 23170, 32767] {
+                let inv = levels as f32 / m;
+                let (up, down) = (to_level(m, inv), to_level(-m, inv));
+                assert_eq!(
+                    (up, down),
+                    (levels as i16, -levels as i16),
+                    "m {m} levels {levels}"
+                );
+                // values just below m stay within the level too
+                let below = f32::from_bits(m.to_bits() - 1);
+                assert!(
+                    to_level(below, inv) <= levels as i16,
+                    "m {m} levels {levels}"
+                );
+            }
+            m *= 1.37;
+        }
+    }
+
+    #[test]
     fn a_non_finite_input_gives_nan_and_zeros_give_the_bias() {
         let op = Pointwise::new(2, 2, &[1.0, 2.0, 3.0, 4.0], &[0.5, -0.5], false, None).unwrap();
         for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
@@ -984,25 +992,25 @@ mod tests {
             let op = Pointwise::new(k, OC, &w, &[0.0; OC], false, None).unwrap();
             let m = max_magnitude(&x).unwrap();
             assert_eq!(Some(m), max_magnitude_lanes(&x));
-            let (inv, levels) = (op.x_levels as f32 / m, op.x_levels as f32);
+            let inv = op.x_levels as f32 / m;
             let mut fast = Vec::new();
-            let xi = Interleaved::fill(&mut fast, &x, [k, n], inv, levels, false);
+            let xi = Interleaved::fill(&mut fast, &x, [k, n], inv, false);
             let mut slow = vec![Pair16::default(); xi.data.len()];
             for pair in 0..k.div_ceil(2) {
                 let even = &x[2 * pair * n..][..n];
                 let odd = (2 * pair + 1 < k).then(|| &x[(2 * pair + 1) * n..][..n]);
                 let dst = &mut slow[pair * xi.stride..(pair + 1) * xi.stride];
-                interleave_lanes(even, odd, inv, levels, dst, 0..n);
+                interleave_lanes(even, odd, inv, dst, 0..n);
             }
             let same = xi.data.iter().zip(&slow).all(|(a, b)| a.0 == b.0);
             assert!(same, "k {k} n {n}: interleaved integers differ");
             // the same input read as [pixel][k]: its transpose, interleaved the same way
             let hwc: Vec<f32> = (0..n * k).map(|i| x[(i % k) * n + i / k]).collect();
             let mut last = Vec::new();
-            let xl = Interleaved::fill(&mut last, &hwc, [k, n], inv, levels, true);
+            let xl = Interleaved::fill(&mut last, &hwc, [k, n], inv, true);
             let mut lanes = vec![Pair16::default(); xl.data.len()];
             for (p, values) in hwc.chunks_exact(k).enumerate() {
-                pixel_pairs_lanes(values, 0, inv, levels, &mut lanes, p, xl.stride);
+                pixel_pairs_lanes(values, 0, inv, &mut lanes, p, xl.stride);
             }
             assert!(
                 xl.data.iter().zip(&lanes).all(|(a, b)| a.0 == b.0),
