@@ -36,9 +36,25 @@ impl Im2col3x3 {
     /// `x` `[h][w][c]`, `y` `[oh][ow][9][c]`.
     pub fn run(&self, x: &[f32], y: &mut [f32]) -> TractResult<()> {
         let g = &self.geometry;
-        let ([h, w], [oh, ow], c, s) = (g.input_hw, g.output_hw, g.channels, g.stride);
-        let [pt, pl] = g.pad_before;
+        let ([h, w], [oh, ow], c) = (g.input_hw, g.output_hw, g.channels);
         ensure!(x.len() == h * w * c && y.len() == oh * ow * 9 * c);
+        // an image's 3 channels (or 1) as a constant: each tap's copy is then a few moves
+        // instead of a libc call (~20 instructions a tap on the NAO)
+        match c {
+            3 => self.patches::<3>(x, y),
+            1 => self.patches::<1>(x, y),
+            _ => self.patches::<0>(x, y),
+        }
+        Ok(())
+    }
+
+    /// [`Im2col3x3::run`] with `C` channels (0: the geometry's).
+    #[inline(always)]
+    fn patches<const C: usize>(&self, x: &[f32], y: &mut [f32]) {
+        let g = &self.geometry;
+        let ([h, w], ow, s) = (g.input_hw, g.output_hw[1], g.stride);
+        let c = if C == 0 { g.channels } else { C };
+        let [pt, pl] = g.pad_before;
         for (p, patch) in y.chunks_exact_mut(9 * c).enumerate() {
             let (oy, ox) = (p / ow, p % ow);
             for (t, dst) in patch.chunks_exact_mut(c).enumerate() {
@@ -50,7 +66,6 @@ impl Im2col3x3 {
                 }
             }
         }
-        Ok(())
     }
 }
 
