@@ -5,11 +5,10 @@
 //! tract's optimisation turns the conv into its own im2col and matrix product.
 
 use tract_onnx::prelude::*;
-use tract_onnx::tract_core::ops::cnn::{Conv, KernelFormat};
 use tract_onnx::tract_core::ops::nn::DataFormat;
 
 use super::depthwise::{Geometry, Layout};
-use super::graph::{const_of, f32_shapes};
+use super::graph::conv3x3;
 use super::im2col::Im2col3x3;
 use super::pointwise::Pointwise;
 use super::pointwise_pass::clamp_after;
@@ -26,74 +25,39 @@ struct Taken {
 
 /// The conv at `node`, if the pass takes it.
 fn conv_of(model: &TypedModel, node: &TypedNode) -> Option<Taken> {
-    let conv = node.op_as::<Conv>()?;
-    let spec = &conv.pool_spec;
+    let cv = conv3x3(model, node)?;
+    let spec = &cv.conv.pool_spec;
     let (c, o) = (spec.input_channels, spec.output_channels);
-    let strides = spec.strides();
-    if conv.q_params.is_some()
-        || conv.group != 1
-        || !matches!(spec.data_format, DataFormat::NHWC | DataFormat::HWC)
-        || *spec.kernel_shape != [3, 3]
-        || spec.dilations().iter().any(|&d| d != 1)
-        || strides.len() != 2
-        || strides[0] != strides[1]
-        || node.inputs.len() != 3
-    {
+    if cv.conv.group != 1 || !matches!(spec.data_format, DataFormat::NHWC | DataFormat::HWC) {
         return None;
     }
-    let (in_shape, out_shape) = f32_shapes(model, node)?;
     let (in_ds, out_ds) = (
-        spec.data_format.shape(in_shape.to_vec()).ok()?,
-        spec.data_format.shape(out_shape.to_vec()).ok()?,
+        spec.data_format.shape(cv.in_shape.to_vec()).ok()?,
+        spec.data_format.shape(cv.out_shape.to_vec()).ok()?,
     );
-    if in_ds.n().is_some_and(|&n| n != 1) || *in_ds.c() != c || *out_ds.c() != o {
+    if *in_ds.c() != c || *out_ds.c() != o {
         return None;
     }
-    let hw = |d: &[usize]| (d.len() == 2).then(|| [d[0], d[1]]);
-    let (input_hw, output_hw) = (hw(in_ds.hw_dims())?, hw(out_ds.hw_dims())?);
-    let padding = spec.computed_padding(&input_hw);
     let geometry = Geometry {
         layout: Layout::Hwc,
         channels: c,
-        input_hw,
-        output_hw,
-        stride: strides[0],
-        pad_before: [padding[0].pad_before, padding[1].pad_before],
+        input_hw: cv.input_hw,
+        output_hw: cv.output_hw,
+        stride: cv.stride,
+        pad_before: cv.pad_before,
     };
     geometry.check().ok()?;
-    let (kernel, bias) = (
-        const_of(model, node.inputs[1])?,
-        const_of(model, node.inputs[2])?,
-    );
-    if kernel.datum_type() != f32::datum_type() || kernel.len() != 9 * c * o {
-        return None;
-    }
-    let k = kernel.to_plain_array_view::<f32>().ok()?;
-    let k = k.into_dimensionality::<tract_ndarray::Ix4>().ok()?;
-    let weights = (0..o * 9 * c)
-        .map(|i| (i / (9 * c), i % (9 * c) / c, i % c))
-        .map(|(oc, tap, ch)| {
-            let (ky, kx) = (tap / 3, tap % 3);
-            match conv.kernel_fmt {
-                KernelFormat::OIHW => k[[oc, ch, ky, kx]],
-                KernelFormat::HWIO => k[[ky, kx, ch, oc]],
-                KernelFormat::OHWI => k[[oc, ky, kx, ch]],
-            }
-        })
-        .collect();
-    let bias = bias.cast_to::<f32>().ok()?;
-    let bias = bias.try_as_plain_ram().ok()?.as_slice::<f32>().ok()?;
-    let bias = match bias.len() {
-        1 => vec![bias[0]; o],
-        n if n == o => bias.to_vec(),
-        _ => return None,
-    };
+    // the i-th weight is output channel i / 9c, tap i % 9c / c, input channel i % c
+    let weights = cv.weights(o * 9 * c, |i| {
+        let tap = i % (9 * c) / c;
+        [i / (9 * c), i % c, tap / 3, tap % 3]
+    })?;
     Some(Taken {
         geometry,
         weights,
-        bias,
-        in_shape: in_shape.to_vec(),
-        out_shape: out_shape.to_vec(),
+        bias: cv.bias,
+        in_shape: cv.in_shape.to_vec(),
+        out_shape: cv.out_shape.to_vec(),
     })
 }
 

@@ -5,11 +5,10 @@ use std::collections::HashMap;
 
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::ops::binary::{OptBinChain, TypedBinOp};
-use tract_onnx::tract_core::ops::cnn::{Conv, KernelFormat};
 use tract_onnx::tract_core::ops::math::{Max, Min};
 
 use super::depthwise::{Depthwise3x3, Geometry, Layout};
-use super::graph::{const_of, f32_shapes, only_consumer, scalar_const};
+use super::graph::{const_of, conv3x3, f32_shapes, only_consumer, scalar_const};
 
 /// What the decluttered model says of one depthwise conv: the optimised plan keeps the node's
 /// name but not these facts in a form we can read.
@@ -25,80 +24,28 @@ pub(super) struct DepthwiseConv {
     bias: Vec<f32>,
 }
 
-fn pair(v: &[usize]) -> Option<[usize; 2]> {
-    (v.len() == 2).then(|| [v[0], v[1]])
-}
-
 /// Every f32 3x3 depthwise conv (dilation 1, equal strides of 1 or 2) by node name.
 pub(super) fn depthwise_convs(model: &TypedModel) -> TractResult<HashMap<String, DepthwiseConv>> {
     let mut out = HashMap::new();
     for node in model.nodes() {
-        let Some(conv) = node.op_as::<Conv>() else {
+        let Some(cv) = conv3x3(model, node) else {
             continue;
         };
-        let spec = &conv.pool_spec;
-        let c = spec.input_channels;
-        if conv.q_params.is_some()
-            || conv.group != c
-            || spec.output_channels != c
-            || *spec.kernel_shape != [3, 3]
-            || spec.dilations().iter().any(|&d| d != 1)
-            || node.inputs.len() != 3
-        {
+        let c = cv.conv.pool_spec.input_channels;
+        if cv.conv.group != c || cv.conv.pool_spec.output_channels != c {
             continue;
         }
-        let strides = spec.strides();
-        if strides.len() != 2 || strides[0] != strides[1] || !(1..=2).contains(&strides[0]) {
+        let Some(kernel) = cv.weights(9 * c, |i| [i / 9, 0, i % 9 / 3, i % 3]) else {
             continue;
-        }
-        let Some((in_shape, out_shape)) = f32_shapes(model, node) else {
-            continue;
-        };
-        let in_ds = spec.data_format.shape(in_shape.to_vec())?;
-        let out_ds = spec.data_format.shape(out_shape.to_vec())?;
-        if in_ds.n().is_some_and(|&n| n != 1) {
-            continue;
-        }
-        let (Some(input_hw), Some(output_hw)) = (pair(in_ds.hw_dims()), pair(out_ds.hw_dims()))
-        else {
-            continue;
-        };
-        let padding = spec.computed_padding(&input_hw);
-        let pad_before = [padding[0].pad_before, padding[1].pad_before];
-        let (Some(kernel), Some(bias)) = (
-            const_of(model, node.inputs[1]),
-            const_of(model, node.inputs[2]),
-        ) else {
-            continue;
-        };
-        if kernel.datum_type() != f32::datum_type() || kernel.len() != 9 * c {
-            continue;
-        }
-        let k = kernel.to_plain_array_view::<f32>()?;
-        let k = k.into_dimensionality::<tract_ndarray::Ix4>()?;
-        let weights = (0..c)
-            .flat_map(|ch| (0..9).map(move |tap| (ch, tap / 3, tap % 3)))
-            .map(|(ch, ky, kx)| match conv.kernel_fmt {
-                KernelFormat::OIHW => k[[ch, 0, ky, kx]],
-                KernelFormat::HWIO => k[[ky, kx, 0, ch]],
-                KernelFormat::OHWI => k[[ch, ky, kx, 0]],
-            })
-            .collect();
-        let bias = bias.cast_to::<f32>()?;
-        let bias = bias.try_as_plain_ram()?.as_slice::<f32>()?;
-        let bias = match bias.len() {
-            1 => vec![bias[0]; c],
-            n if n == c => bias.to_vec(),
-            _ => continue,
         };
         let dw = DepthwiseConv {
             channels: c,
-            input_hw,
-            output_hw,
-            stride: strides[0],
-            pad_before,
-            kernel: weights,
-            bias,
+            input_hw: cv.input_hw,
+            output_hw: cv.output_hw,
+            stride: cv.stride,
+            pad_before: cv.pad_before,
+            kernel,
+            bias: cv.bias,
         };
         if dw_geometry(&dw, Layout::Chw).check().is_ok() {
             out.insert(node.name.clone(), dw);
