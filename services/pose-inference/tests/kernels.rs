@@ -10,6 +10,7 @@ use pose_inference::kernels::{Kernels, Replaced, optimize};
 use pose_inference::movenet::{MoveNet, RawKeypoints};
 use pose_inference::{MOVENET_MODEL, load_image};
 use tract_onnx::prelude::*;
+use tract_onnx::tract_core::ops::array::GatherNd;
 use tract_onnx::tract_core::ops::change_axes::wire_with_rank_broadcast;
 use tract_onnx::tract_core::ops::cnn::{Conv, KernelFormat, PaddingSpec, PoolSpec};
 use tract_onnx::tract_core::ops::einsum::EinSum;
@@ -54,15 +55,17 @@ fn movenet_against_tract(kernels: Kernels, expected: Replaced) -> f32 {
     worst
 }
 
-/// Every depthwise conv and resize of MoveNet, and the clamps that follow 17 of the convs (the
-/// other 7 convs feed their 1x1 projection directly).
+/// MoveNet's regression and offset heads at the cells read (each with its depthwise conv and
+/// two 1x1 convs); every other depthwise conv and every resize, and the clamps that follow 17
+/// of the convs (the other 5 feed their 1x1 projection directly).
 const DEPTHWISE_AND_RESIZES: Replaced = Replaced {
     uniform_consts: 2,
-    depthwise: 24,
+    depthwise: 22,
     clamps: 17,
     resizes: 3,
     pointwise: 0,
     convs: 0,
+    heads: 2,
 };
 
 #[test]
@@ -82,7 +85,7 @@ fn movenet_with_every_refsense_kernel_finds_tracts_keypoints_within_a_pixel() {
     // two heatmap cells nearly tie and the other one wins: then by a cell (4 px) or more, and
     // the score is the other cell's. Issue #15's bound: a mean error <= 1 px at 192x192.
     let all = Replaced {
-        pointwise: 48,
+        pointwise: 44,
         convs: 1,
         ..DEPTHWISE_AND_RESIZES
     };
@@ -147,15 +150,17 @@ fn both_ways(model: TypedModel, input: Tensor) -> (Replaced, f32) {
 
 /// [`both_ways`] with refsense's `kernels`, and the largest magnitude of tract's output.
 fn both_ways_with(model: TypedModel, input: Tensor, kernels: Kernels) -> (Replaced, f32, f32) {
+    both_ways_on(model, &[input], kernels)
+}
+
+/// [`both_ways_with`] on a model of several inputs.
+fn both_ways_on(model: TypedModel, inputs: &[Tensor], kernels: Kernels) -> (Replaced, f32, f32) {
     let (tract, none) = optimize(model.clone(), Kernels::Tract).unwrap();
     assert_eq!(none, Replaced::default());
     let (ours, replaced) = optimize(model, kernels).unwrap();
     let run = |m: TypedModel| {
-        let out = m
-            .into_runnable()
-            .unwrap()
-            .run(tvec!(input.clone().into_tvalue()))
-            .unwrap();
+        let inputs = inputs.iter().map(|t| t.clone().into_tvalue()).collect();
+        let out = m.into_runnable().unwrap().run(inputs).unwrap();
         out[0]
             .to_plain_array_view::<f32>()
             .unwrap()
@@ -461,6 +466,198 @@ fn a_one_by_one_conv_without_its_bias_or_in_another_layout_stays_tracts() {
     stays_tracts("HWI,OI->HWO", [3, 3, 4], Some([1, 1, 2]));
     // an add of one value per column (as many columns as output channels), not per channel
     stays_tracts("IHW,OI->OHW", [4, 3, 2], Some([1, 1, 2]));
+}
+
+/// How a test head is built: the depthwise conv's format, the 1x1 convs' widths, each one's
+/// activation but the last's, and what else reads the chain.
+struct HeadSpec {
+    fmt: DataFormat,
+    c: usize,
+    hw: [usize; 2],
+    widths: Vec<usize>,
+    activation: Activation,
+    /// The first 1x1 conv's output is a model output too (so the chain must stay whole).
+    read_elsewhere: bool,
+    /// The last 1x1 conv's output channels first (a `GatherNd` of 3 indices then reads
+    /// single values, not a head's cell).
+    channels_first_out: bool,
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Activation {
+    None,
+    Relu,
+    Relu6,
+}
+
+/// A head as MoveNet's decluttered model has it: a 3x3 depthwise conv, 1x1 convs (tract's
+/// `EinSum`, a bias add, the activation), then a `GatherNd` of the cells of `cells` (`[n, 3]`,
+/// a second input). Returns the model and its two inputs.
+fn head_model(spec: &HeadSpec, cells: &[[i64; 3]]) -> (TypedModel, [Tensor; 2]) {
+    let (c, [h, w]) = (spec.c, spec.hw);
+    let batch = spec.fmt == DataFormat::NCHW;
+    let shape = if batch {
+        vec![1, c, h, w]
+    } else {
+        vec![c, h, w]
+    };
+    let mut model = TypedModel::default();
+    let x = model.add_source("x", f32::fact(&shape)).unwrap();
+    let idx = model
+        .add_source("cells", i64::fact([cells.len(), 3]))
+        .unwrap();
+    let konst = |model: &mut TypedModel, name: &str, shape: &[usize], seed: f32| {
+        let n = shape.iter().product();
+        let t = Tensor::from_shape(shape, &values(n, seed)).unwrap();
+        model.add_const(name, t).unwrap()
+    };
+    let k = konst(&mut model, "dw.k", &[c, 1, 3, 3], 5.0);
+    let b = konst(&mut model, "dw.b", &[c], 9.0);
+    let pool_spec = PoolSpec {
+        data_format: spec.fmt,
+        kernel_shape: tvec!(3, 3),
+        padding: PaddingSpec::SameUpper,
+        dilations: None,
+        strides: Some(tvec!(1, 1)),
+        input_channels: c,
+        output_channels: c,
+    };
+    let conv = Conv {
+        pool_spec,
+        kernel_fmt: KernelFormat::OIHW,
+        group: c,
+        q_params: None,
+    };
+    let mut y = model.wire_node("dw", conv, &[x, k, b]).unwrap()[0];
+    let mut width = c;
+    let mut outputs = vec![];
+    for (i, &o) in spec.widths.iter().enumerate() {
+        let last = i + 1 == spec.widths.len();
+        let n = if batch { "N" } else { "" };
+        let (axes, bias_shape) = if last && !spec.channels_first_out {
+            (format!("{n}IHW,OI->NHWO"), vec![1, 1, 1, o])
+        } else if batch {
+            ("NIHW,OI->NOHW".to_string(), vec![1, o, 1, 1])
+        } else {
+            ("IHW,OI->OHW".to_string(), vec![o, 1, 1])
+        };
+        let wt = konst(&mut model, &format!("l{i}.w"), &[o, width], 2.0 + i as f32);
+        let bt = konst(&mut model, &format!("l{i}.b"), &bias_shape, 3.0 + i as f32);
+        let einsum = EinSum::new(axes.parse().unwrap(), f32::datum_type());
+        y = model.wire_node(format!("l{i}"), einsum, &[y, wt]).unwrap()[0];
+        y = model
+            .wire_node(
+                format!("l{i}.bias"),
+                tract_onnx::tract_core::ops::math::add(),
+                &[y, bt],
+            )
+            .unwrap()[0];
+        if !last {
+            let rank = model.outlet_fact(y).unwrap().rank();
+            let one = |v: f32| Tensor::from_shape(&vec![1; rank], &[v]).unwrap();
+            if !matches!(spec.activation, Activation::None) {
+                let lo = model.add_const(format!("l{i}.lo"), one(0.0)).unwrap();
+                y = model
+                    .wire_node(format!("l{i}.max"), max(), &[y, lo])
+                    .unwrap()[0];
+            }
+            if matches!(spec.activation, Activation::Relu6) {
+                let hi = model.add_const(format!("l{i}.hi"), one(6.0)).unwrap();
+                y = model
+                    .wire_node(format!("l{i}.min"), min(), &[y, hi])
+                    .unwrap()[0];
+            }
+            if i == 0 && spec.read_elsewhere {
+                outputs.push(y);
+            }
+        }
+        width = o;
+    }
+    let g = model
+        .wire_node("gather", GatherNd::new(0), &[y, idx])
+        .unwrap();
+    outputs.insert(0, g[0]);
+    model.select_output_outlets(&outputs).unwrap();
+    let input = Tensor::from_shape(&shape, &values(shape.iter().product(), 0.5)).unwrap();
+    let flat: Vec<i64> = cells.iter().flatten().copied().collect();
+    let cells = Tensor::from_shape(&[cells.len(), 3], &flat).unwrap();
+    (model, [input, cells])
+}
+
+#[test]
+fn heads_read_at_a_few_cells_give_tracts_answers_at_those_cells() {
+    let mut n = 0;
+    for fmt in [DataFormat::CHW, DataFormat::NCHW] {
+        for (c, widths) in [
+            (24, vec![96, 34]),
+            (5, vec![7, 3]),
+            (4, vec![6]),
+            (3, vec![4, 5, 2]),
+        ] {
+            for hw in [[48, 48], [7, 9], [2, 5]] {
+                for activation in [Activation::None, Activation::Relu, Activation::Relu6] {
+                    let [h, w] = hw.map(|v| v as i64);
+                    // the corners (where the padding is), the middle, one cell twice
+                    let cells = [
+                        [0, 0, 0],
+                        [0, h - 1, w - 1],
+                        [0, h / 2, w / 2],
+                        [0, 0, w - 1],
+                        [0, 0, 0],
+                    ];
+                    let spec = HeadSpec {
+                        fmt,
+                        c,
+                        hw,
+                        widths: widths.clone(),
+                        activation,
+                        read_elsewhere: false,
+                        channels_first_out: false,
+                    };
+                    let what = format!("{fmt:?} {c} -> {widths:?} {hw:?} {activation:?}");
+                    for kernels in [Kernels::Refsense, Kernels::RefsenseAll] {
+                        let (model, inputs) = head_model(&spec, &cells);
+                        let (replaced, d, scale) = both_ways_on(model, &inputs, kernels);
+                        assert_eq!(replaced.heads, 1, "{what}: {replaced:?}");
+                        // the whole chain is the head's: no conv of it is left to replace
+                        assert_eq!((replaced.depthwise, replaced.pointwise), (0, 0), "{what}");
+                        // f32 both ways, summed in another order; a tap, bias or layer wired
+                        // wrong is off by the values themselves
+                        assert!(
+                            d <= 1e-5 * scale.max(1.0),
+                            "{what}: max abs diff {d} (scale {scale})"
+                        );
+                        n += 1;
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(n, 2 * 4 * 3 * 3 * 2);
+}
+
+#[test]
+fn a_head_read_elsewhere_or_gathered_by_channel_stays_tracts() {
+    let cells = [[0, 1, 2], [0, 0, 0]];
+    for (read_elsewhere, channels_first_out) in [(true, false), (false, true)] {
+        let spec = HeadSpec {
+            fmt: DataFormat::CHW,
+            c: 5,
+            hw: [7, 9],
+            widths: vec![7, 3],
+            activation: Activation::Relu,
+            read_elsewhere,
+            channels_first_out,
+        };
+        let (model, inputs) = head_model(&spec, &cells);
+        let (replaced, d, scale) = both_ways_on(model, &inputs, Kernels::Refsense);
+        assert_eq!(
+            replaced.heads, 0,
+            "{read_elsewhere} {channels_first_out}: {replaced:?}"
+        );
+        assert_eq!(replaced.depthwise, 1);
+        assert!(d <= 1e-5 * scale.max(1.0), "{d} (scale {scale})");
+    }
 }
 
 #[test]

@@ -20,8 +20,15 @@ pub(super) struct DepthwiseConv {
     stride: usize,
     pad_before: [usize; 2],
     /// `[channel][tap]`
-    kernel: Vec<f32>,
-    bias: Vec<f32>,
+    pub kernel: Vec<f32>,
+    pub bias: Vec<f32>,
+}
+
+impl DepthwiseConv {
+    /// The conv's geometry over data of these shapes, if they say its layout.
+    pub fn geometry(&self, input: &[usize], output: &[usize]) -> Option<Geometry> {
+        layout_of(input, output, None, self).map(|layout| dw_geometry(self, layout))
+    }
 }
 
 /// Every f32 3x3 depthwise conv (dilation 1, equal strides of 1 or 2) by node name.

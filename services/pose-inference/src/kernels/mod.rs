@@ -12,6 +12,9 @@
 //!   `REFSENSE_POINTWISE=tract` keeps tract's f32 kernels;
 //! - on a CPU without FMA, the first conv (3x3 over the image, group 1) too: as its input's
 //!   3x3 patches ([`im2col::Im2col3x3`]) and a 1x1 conv of 27 channels in those integers;
+//! - a head read only at a few cells (MoveNet's regression and offset heads: a 3x3
+//!   depthwise conv and two 1x1 convs over 48x48 cells, read by a `GatherNd` at 1 and 17)
+//!   is computed at those cells only ([`head::GatheredHead`]);
 //! - a binary op's constant operand whose values are all equal becomes a one-element constant,
 //!   so tract runs it as a by-scalar op: MoveNet's input scaling `x * [1/127.5; 3]` went
 //!   through tract's generic broadcasting path at 1 ms a frame.
@@ -23,6 +26,7 @@
 //! and the tests compare the whole plan against tract's own on real frames.
 
 pub mod depthwise;
+pub mod head;
 pub mod im2col;
 pub mod pointwise;
 pub mod resize;
@@ -31,6 +35,7 @@ pub mod resize;
 mod conv_pass;
 mod depthwise_pass;
 mod graph;
+mod head_pass;
 mod op;
 mod pointwise_pass;
 mod resize_pass;
@@ -40,6 +45,7 @@ use tract_onnx::prelude::*;
 
 use conv_pass::replace_convs;
 use depthwise_pass::{depthwise_convs, replace_depthwise};
+use head_pass::replace_heads;
 use op::{eval_f32, f32_output_fact};
 use pointwise_pass::replace_pointwise;
 use resize_pass::replace_resizes;
@@ -71,6 +77,8 @@ pub struct Replaced {
     pub pointwise: usize,
     /// 3x3 convs of group 1 (with their clamp), as patches and a 1x1 conv
     pub convs: usize,
+    /// heads computed only at the cells a `GatherNd` reads
+    pub heads: usize,
 }
 
 impl std::fmt::Display for Replaced {
@@ -78,13 +86,14 @@ impl std::fmt::Display for Replaced {
         write!(
             f,
             "{} depthwise convs ({} with their clamp), {} 1x1 convs, {} 3x3 convs as patches, \
-             {} resizes, {} uniform constants",
+             {} resizes, {} uniform constants, {} heads at their gathered cells",
             self.depthwise,
             self.clamps,
             self.pointwise,
             self.convs,
             self.resizes,
-            self.uniform_consts
+            self.uniform_consts,
+            self.heads
         )
     }
 }
@@ -102,6 +111,7 @@ pub fn optimize(mut model: TypedModel, kernels: Kernels) -> TractResult<(TypedMo
         model.declutter()?;
     }
     let convs = depthwise_convs(&model)?;
+    replaced.heads = replace_heads(&mut model, &convs)?;
     if pointwise_wanted(kernels)? {
         replaced.convs = replace_convs(&mut model)?;
         replaced.pointwise = replace_pointwise(&mut model)?;

@@ -15,7 +15,7 @@ use super::pointwise::Pointwise;
 
 /// The node consuming `outlet`, and the input slot it reads it at, if it is the only one and
 /// `outlet` is not a model output.
-fn sole_consumer(model: &TypedModel, outlet: OutletId) -> Option<(&TypedNode, usize)> {
+pub(super) fn sole_consumer(model: &TypedModel, outlet: OutletId) -> Option<(&TypedNode, usize)> {
     let succs = model.outlet_successors(outlet);
     if succs.len() != 1 || model.outputs.contains(&outlet) {
         return None;
@@ -23,18 +23,18 @@ fn sole_consumer(model: &TypedModel, outlet: OutletId) -> Option<(&TypedNode, us
     Some((model.node(succs[0].node), succs[0].slot))
 }
 
-fn bin_op<T: BinMiniOp>(node: &TypedNode) -> Option<&TypedNode> {
+pub(super) fn bin_op<T: BinMiniOp>(node: &TypedNode) -> Option<&TypedNode> {
     let op = node.op_as::<TypedBinOp>()?;
     (op.0.is::<T>() && op.1.is_none() && node.inputs.len() == 2).then_some(node)
 }
 
 /// What follows one conv: the bias, the residual input, the clamp, and the node whose output
 /// the fused op replaces.
-struct Tail {
-    bias: Vec<f32>,
-    residual: Option<OutletId>,
-    clamp: Option<(f32, f32)>,
-    last: usize,
+pub(super) struct Tail {
+    pub bias: Vec<f32>,
+    pub residual: Option<OutletId>,
+    pub clamp: Option<(f32, f32)>,
+    pub last: usize,
 }
 
 /// Whether a constant of `shape` added to an output of `out_shape` is one value per output
@@ -52,7 +52,7 @@ fn per_channel(shape: &[usize], out_shape: &[usize], channel_axis: usize) -> boo
 /// The bias add that must follow the conv at `conv` (one value per output channel, at axis
 /// `channel_axis` of its output), then optionally a residual add and a `max` then `min` by
 /// constants.
-fn tail(
+pub(super) fn tail(
     model: &TypedModel,
     conv: usize,
     o: usize,
@@ -114,62 +114,88 @@ pub(super) fn clamp_after(model: &TypedModel, id: usize) -> Option<((f32, f32), 
     Some(((lo, hi), min.id))
 }
 
+/// A decluttered 1x1 conv: tract's f32 `EinSum` of an input with constant `[o, k]` weights, in
+/// one of the layouts [`Pointwise`] computes.
+pub(super) struct OneByOne {
+    pub input_channels_last: bool,
+    /// The output has a batch axis.
+    pub batch_axis: bool,
+    /// The output's channels are last.
+    pub channels_last: bool,
+    pub x_shape: Vec<usize>,
+    pub out_shape: Vec<usize>,
+    pub o: usize,
+    pub k: usize,
+    /// `[o][k]`
+    pub weights: Vec<f32>,
+}
+
+impl OneByOne {
+    /// The output's channel axis.
+    pub fn channel_axis(&self) -> usize {
+        if self.channels_last {
+            self.out_shape.len() - 1
+        } else {
+            self.out_shape.len().saturating_sub(3)
+        }
+    }
+}
+
+pub(super) fn one_by_one(model: &TypedModel, node: &TypedNode) -> Option<OneByOne> {
+    let einsum = node.op_as::<EinSum>()?;
+    if einsum.q_params.is_some()
+        || einsum.operating_dt != f32::datum_type()
+        || node.inputs.len() != 2
+    {
+        return None;
+    }
+    let axes = einsum.axes.to_string();
+    let (input, output) = axes.split_once(",OI->")?;
+    let input_channels_last = match input {
+        "IHW" | "NIHW" => false,
+        "HWI" | "NHWI" => true,
+        _ => return None,
+    };
+    let (batch_axis, channels_last) = match output {
+        "OHW" => (false, false),
+        "NOHW" => (true, false),
+        "NHWO" => (true, true),
+        _ => return None,
+    };
+    let x = model.outlet_fact(node.inputs[0]).ok()?;
+    let w = const_of(model, node.inputs[1])?;
+    if x.datum_type != f32::datum_type() || w.datum_type() != f32::datum_type() {
+        return None;
+    }
+    let [o, k] = *w.shape() else {
+        return None;
+    };
+    Some(OneByOne {
+        input_channels_last,
+        batch_axis,
+        channels_last,
+        x_shape: x.shape.as_concrete()?.to_vec(),
+        out_shape: node.outputs[0].fact.shape.as_concrete()?.to_vec(),
+        o,
+        k,
+        weights: w.try_as_plain_ram().ok()?.as_slice::<f32>().ok()?.to_vec(),
+    })
+}
+
 pub(super) fn replace_pointwise(model: &mut TypedModel) -> TractResult<usize> {
     let mut n = 0;
     for id in model.eval_order()? {
         let node = model.node(id);
-        let Some(einsum) = node.op_as::<EinSum>() else {
+        let Some(c) = one_by_one(model, node) else {
             continue;
         };
-        if einsum.q_params.is_some()
-            || einsum.operating_dt != f32::datum_type()
-            || node.inputs.len() != 2
-        {
-            continue;
-        }
-        let axes = einsum.axes.to_string();
-        let Some((input, output)) = axes.split_once(",OI->") else {
+        let Some(t) = tail(model, id, c.o, &c.out_shape, c.channel_axis()) else {
             continue;
         };
-        let input_channels_last = match input {
-            "IHW" | "NIHW" => false,
-            "HWI" | "NHWI" => true,
-            _ => continue,
-        };
-        // (the output has a batch axis, its channels are last)
-        let (batch_axis, channels_last) = match output {
-            "OHW" => (false, false),
-            "NOHW" => (true, false),
-            "NHWO" => (true, true),
-            _ => continue,
-        };
-        let x = model.outlet_fact(node.inputs[0])?;
-        let (Some(x_shape), Some(out_shape), Some(w)) = (
-            x.shape.as_concrete(),
-            node.outputs[0].fact.shape.as_concrete(),
-            const_of(model, node.inputs[1]),
-        ) else {
-            continue;
-        };
-        if x.datum_type != f32::datum_type() || w.datum_type() != f32::datum_type() {
-            continue;
-        }
-        let [o, k] = *w.shape() else {
-            continue;
-        };
-        let channel_axis = if channels_last {
-            out_shape.len() - 1
-        } else {
-            out_shape.len().saturating_sub(3)
-        };
-        let Some(t) = tail(model, id, o, out_shape, channel_axis) else {
-            continue;
-        };
-        let weights = w.try_as_plain_ram()?.as_slice::<f32>()?;
-        let op = Pointwise::new(k, o, weights, &t.bias, t.residual.is_some(), t.clamp)?
-            .with_layout(input_channels_last, batch_axis, channels_last);
+        let op = Pointwise::new(c.k, c.o, &c.weights, &t.bias, t.residual.is_some(), t.clamp)?
+            .with_layout(c.input_channels_last, c.batch_axis, c.channels_last);
         // the einsum's own shapes, as the op computes them from the input's
-        if op.output_shape(x_shape).ok().as_deref() != Some(out_shape) {
+        if op.output_shape(&c.x_shape).ok().as_deref() != Some(&c.out_shape[..]) {
             continue;
         }
         let name = node.name.clone();
