@@ -431,7 +431,7 @@ impl Out<'_> {
     fn block(&self, x: &Interleaved, w: &[Quad], ch: &Channels, p: usize, y: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
         if self.vectors && p + PX <= self.pixels && (ch.block + 1) * OC <= self.o {
-            return sse::store(self, ch, p, sse::block_vectors(x, w, p), y);
+            return sse::block(self, x, w, ch, p, y);
         }
         #[cfg(test)]
         if !self.vectors {
@@ -674,6 +674,23 @@ mod sse {
         4 * blocks
     }
 
+    /// A whole block: its sums, then their store. Out of line: inlined into the loop over
+    /// pixel blocks, the compiler kept one running pointer per stored vector (24, on the
+    /// stack) and added the block's stride to each of them per block, and spilled the sums;
+    /// the NAO's profile counted ~190 instructions a block besides the sums. Here each call
+    /// computes its few addresses from `p`.
+    #[inline(never)]
+    pub(super) fn block(
+        out: &Out,
+        x: &Interleaved,
+        w: &[Quad],
+        ch: &Channels,
+        p: usize,
+        y: &mut [f32],
+    ) {
+        store(out, ch, p, block_vectors(x, w, p), y)
+    }
+
     /// [`super::Out::store_lanes`] for a whole block (4 output channels x 12 pixels), 4 values
     /// at a time: the same conversion, multiply, adds and clamp. Channels last, each pixel's 4
     /// channels are transposed into one vector after the bias, so the residual (of the output's
@@ -702,6 +719,8 @@ mod sse {
                 sums[j].map(|v| _mm_add_ps(_mm_mul_ps(_mm_cvtepi32_ps(v), s), b))
             });
             if out.channels_last {
+                // pixel after pixel, `o` values apart
+                let mut at = p * out.o + first;
                 for q in 0..PX / 4 {
                     let [r0, r1, r2, r3] = scaled.map(|vectors| vectors[q]);
                     let (t0, t1) = (_mm_unpacklo_ps(r0, r1), _mm_unpacklo_ps(r2, r3));
@@ -712,44 +731,55 @@ mod sse {
                         _mm_movelh_ps(t2, t3),
                         _mm_movehl_ps(t3, t2),
                     ];
-                    for (i, r) in pixels.into_iter().enumerate() {
-                        finish(r, (p + 4 * q + i) * out.o + first);
+                    for r in pixels {
+                        finish(r, at);
+                        at += out.o;
                     }
                 }
             } else {
-                for (j, vectors) in scaled.iter().enumerate() {
+                // channel after channel, a plane apart
+                let mut at = first * out.pixels + p;
+                for vectors in &scaled {
                     for (q, &r) in vectors.iter().enumerate() {
-                        finish(r, (first + j) * out.pixels + p + 4 * q);
+                        finish(r, at + 4 * q);
                     }
+                    at += out.pixels;
                 }
             }
         }
     }
 
-    /// [`super::max_magnitude_lanes`] 4 values at a time: `x * 0` is 0 for every finite value
-    /// and NaN otherwise, so its sum says whether all were finite.
+    /// [`super::max_magnitude_lanes`] 8 values at a time in two sets of vectors: the largest
+    /// `|x|`, and whether any value was NaN (`cmpunordps` leaves all ones, itself a NaN, in
+    /// its lane, so the flag sticks). An infinity is the largest magnitude, so it is found at
+    /// the end. 4 instructions per 4 values and the loop's 3 per 8 (the NAO's profile: 9 per 4
+    /// before).
     pub(super) fn max_magnitude(x: &[f32]) -> Option<f32> {
-        let n = x.len() / 4 * 4;
+        let n = x.len() / 8 * 8;
         // SAFETY: SSE2 is baseline on x86-64; the loads read `x` below `n`.
-        let (m, finite) = unsafe {
+        let (m, nan) = unsafe {
             let abs = _mm_castsi128_ps(_mm_set1_epi32(i32::MAX));
-            let (mut m, mut z) = (_mm_setzero_ps(), _mm_setzero_ps());
-            for p in (0..n).step_by(4) {
-                let v = _mm_loadu_ps(x.as_ptr().add(p));
-                m = _mm_max_ps(m, _mm_and_ps(v, abs));
-                z = _mm_add_ps(z, _mm_mul_ps(v, _mm_setzero_ps()));
+            let [mut m0, mut m1, mut nan0, mut nan1] = [_mm_setzero_ps(); 4];
+            for p in (0..n).step_by(8) {
+                let v0 = _mm_loadu_ps(x.as_ptr().add(p));
+                let v1 = _mm_loadu_ps(x.as_ptr().add(p + 4));
+                nan0 = _mm_cmpunord_ps(nan0, v0);
+                nan1 = _mm_cmpunord_ps(nan1, v1);
+                m0 = _mm_max_ps(m0, _mm_and_ps(v0, abs));
+                m1 = _mm_max_ps(m1, _mm_and_ps(v1, abs));
             }
             let mut lanes = [0.0f32; 4];
-            _mm_storeu_ps(lanes.as_mut_ptr(), m);
-            let mut zs = [0.0f32; 4];
-            _mm_storeu_ps(zs.as_mut_ptr(), z);
+            _mm_storeu_ps(lanes.as_mut_ptr(), _mm_max_ps(m0, m1));
             (
                 lanes.iter().fold(0.0f32, |a, &b| a.max(b)),
-                zs.iter().all(|z| *z == 0.0),
+                _mm_movemask_ps(_mm_or_ps(nan0, nan1)) != 0,
             )
         };
+        if nan || !m.is_finite() {
+            return None;
+        }
         let rest = super::max_magnitude_lanes(&x[n..])?;
-        finite.then_some(m.max(rest))
+        Some(m.max(rest))
     }
 }
 
@@ -971,7 +1001,15 @@ mod tests {
     fn a_non_finite_input_gives_nan_and_zeros_give_the_bias() {
         let op = Pointwise::new(2, 2, &[1.0, 2.0, 3.0, 4.0], &[0.5, -0.5], false, None).unwrap();
         for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
-            for at in [0, 5, 9] {
+            // the largest magnitude finds it wherever it is: either vector set, any lane, the
+            // tail; a NaN is remembered past the values after it
+            for at in 0..21 {
+                let mut x: Vec<f32> = (0..21).map(|i| i as f32 - 10.0).collect();
+                x[at] = bad;
+                assert_eq!(max_magnitude(&x), None, "{bad} at {at}");
+                assert_eq!(max_magnitude_lanes(&x), None, "{bad} at {at}");
+            }
+            for at in [0, 5, 9, 17] {
                 let mut x = vec![1.0f32; 20];
                 x[at] = bad;
                 let mut y = vec![0.0f32; 20];
