@@ -78,14 +78,14 @@ fn movenet_with_refsense_kernels_gives_tracts_keypoints_on_real_frames() {
 
 #[test]
 fn movenet_with_every_refsense_kernel_finds_tracts_keypoints_within_a_pixel() {
-    // What the NAO runs: the 1x1 convs too, in 16-bit integers (48 of MoveNet's 50 matrix
-    // products), and the first conv, a 3x3, as its patches and a 1x1 conv of 27 channels (the
-    // one-channel centre head stays tract's). Reduced precision moves a keypoint by
-    // hundredths of a pixel, except where
-    // two heatmap cells nearly tie and the other one wins: then by a cell (4 px) or more, and
-    // the score is the other cell's. Issue #15's bound: a mean error <= 1 px at 192x192.
+    // What the NAO runs: the 1x1 convs too, in 16-bit integers (the 45 of MoveNet's 49 matrix
+    // products not in the two gathered heads, the one-channel centre head's too), and the
+    // first conv, a 3x3, as its patches and a 1x1 conv of 27 channels. Reduced precision
+    // moves a keypoint by hundredths of a pixel, except where two heatmap cells nearly tie
+    // and the other one wins: then by a cell (4 px) or more, and the score is the other
+    // cell's. Issue #15's bound: a mean error <= 1 px at 192x192.
     let all = Replaced {
-        pointwise: 44,
+        pointwise: 45,
         convs: 1,
         ..DEPTHWISE_AND_RESIZES
     };
@@ -422,6 +422,45 @@ fn one_by_one_convs_built_from_tracts_einsum_give_tracts_answers() {
     // 5 layouts x 8 conv shapes x 4 sizes x 2 clamps, and the residual for the 3 square convs
     // where input and output are alike (OHW from IHW, NOHW from NIHW)
     assert_eq!(n, 5 * 8 * 4 * 2 + 2 * 3 * 4 * 2);
+}
+
+#[test]
+fn a_one_channel_conv_as_tract_declutters_it_gives_tracts_answers() {
+    // tract drops the weights' O axis of 1 and names the output's unit channel axis anew
+    for (k, hw) in [(96, [48, 48]), (5, [7, 9]), (1, [2, 12])] {
+        for relu6 in [false, true] {
+            let mut model = TypedModel::default();
+            let x = model.add_source("x", f32::fact([k, hw[0], hw[1]])).unwrap();
+            let w = model
+                .add_const("w", Tensor::from_shape(&[k], &values(k, 5.0)).unwrap())
+                .unwrap();
+            let b = model
+                .add_const("b", Tensor::from_shape(&[1, 1, 1, 1], &[0.25f32]).unwrap())
+                .unwrap();
+            let einsum = EinSum::new("IHW,I->NHWa".parse().unwrap(), f32::datum_type());
+            let mut y = model.wire_node("conv", einsum, &[x, w]).unwrap();
+            let add = tract_onnx::tract_core::ops::math::add();
+            y = model.wire_node("conv.bias", add, &[y[0], b]).unwrap();
+            if relu6 {
+                let one = |v: f32| Tensor::from_shape(&[1, 1, 1, 1], &[v]).unwrap();
+                let lo = model.add_const("lo", one(0.0)).unwrap();
+                let hi = model.add_const("hi", one(6.0)).unwrap();
+                y = model.wire_node("relu6.max", max(), &[y[0], lo]).unwrap();
+                y = model.wire_node("relu6.min", min(), &[y[0], hi]).unwrap();
+            }
+            model.select_output_outlets(&y).unwrap();
+            let input =
+                Tensor::from_shape(&[k, hw[0], hw[1]], &values(k * hw[0] * hw[1], 2.0)).unwrap();
+            let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
+            assert_eq!(replaced.pointwise, 1, "{k} {hw:?} {relu6}: {replaced:?}");
+            // as the other 1x1 convs: within 1e-4 of the largest sum there could be
+            let tol = 1e-4 * k as f32 * 9.0;
+            assert!(
+                d <= tol,
+                "{k} {hw:?} {relu6}: max abs diff {d}, tolerance {tol}"
+            );
+        }
+    }
 }
 
 /// A 1x1 conv of 4 -> 2 channels with `axes` on an input of `x_shape`, then the add of a

@@ -114,8 +114,8 @@ pub(super) fn clamp_after(model: &TypedModel, id: usize) -> Option<((f32, f32), 
     Some(((lo, hi), min.id))
 }
 
-/// A decluttered 1x1 conv: tract's f32 `EinSum` of an input with constant `[o, k]` weights, in
-/// one of the layouts [`Pointwise`] computes.
+/// A decluttered 1x1 conv: tract's f32 `EinSum` of an input with constant `[o, k]` weights (or
+/// `[k]` for one output channel), in one of the layouts [`Pointwise`] computes.
 pub(super) struct OneByOne {
     pub input_channels_last: bool,
     /// The output has a batch axis.
@@ -150,7 +150,20 @@ pub(super) fn one_by_one(model: &TypedModel, node: &TypedNode) -> Option<OneByOn
         return None;
     }
     let axes = einsum.axes.to_string();
-    let (input, output) = axes.split_once(",OI->")?;
+    let (input, rest) = axes.split_once(',')?;
+    let (weight_axes, output) = rest.split_once("->")?;
+    let w = const_of(model, node.inputs[1])?;
+    let (o, k, output) = match (weight_axes, w.shape()) {
+        ("OI", &[o, k]) => (o, k, output),
+        // one output channel: tract drops O from the weights and gives the output's unit
+        // channel axis a new name (MoveNet's centre head: `IHW,I->NHWa`)
+        ("I", &[k])
+            if output.len() == 4 && output.starts_with("NHW") && !"NHWI".contains(&output[3..]) =>
+        {
+            (1, k, "NHWO")
+        }
+        _ => return None,
+    };
     let input_channels_last = match input {
         "IHW" | "NIHW" => false,
         "HWI" | "NHWI" => true,
@@ -163,13 +176,9 @@ pub(super) fn one_by_one(model: &TypedModel, node: &TypedNode) -> Option<OneByOn
         _ => return None,
     };
     let x = model.outlet_fact(node.inputs[0]).ok()?;
-    let w = const_of(model, node.inputs[1])?;
     if x.datum_type != f32::datum_type() || w.datum_type() != f32::datum_type() {
         return None;
     }
-    let [o, k] = *w.shape() else {
-        return None;
-    };
     Some(OneByOne {
         input_channels_last,
         batch_axis,
