@@ -68,7 +68,11 @@ impl MoveNet {
 
     /// Keypoints of one letterboxed RGB input (192 x 192 x 3 bytes).
     pub fn infer(&mut self, rgb: &[u8; INPUT_BYTES]) -> anyhow::Result<RawKeypoints> {
-        let mut dst = self.input.to_plain_array_view_mut::<i32>()?;
+        // as a plain slice: the n-dimensional view's iterator cost ~17 instructions a value
+        // on the NAO (1.9 M a frame)
+        let mut ram = self.input.try_as_plain_ram_mut()?;
+        let dst = ram.as_slice_mut::<i32>()?;
+        anyhow::ensure!(dst.len() == rgb.len(), "MoveNet input of {} values", dst.len());
         for (d, &s) in dst.iter_mut().zip(rgb.iter()) {
             *d = i32::from(s);
         }
