@@ -72,7 +72,11 @@ impl MoveNet {
         // on the NAO (1.9 M a frame)
         let mut ram = self.input.try_as_plain_ram_mut()?;
         let dst = ram.as_slice_mut::<i32>()?;
-        anyhow::ensure!(dst.len() == rgb.len(), "MoveNet input of {} values", dst.len());
+        anyhow::ensure!(
+            dst.len() == rgb.len(),
+            "MoveNet input of {} values",
+            dst.len()
+        );
         for (d, &s) in dst.iter_mut().zip(rgb.iter()) {
             *d = i32::from(s);
         }

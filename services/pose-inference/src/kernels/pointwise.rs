@@ -431,7 +431,7 @@ impl Out<'_> {
     fn block(&self, x: &Interleaved, w: &[Quad], ch: &Channels, p: usize, y: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
         if self.vectors && p + PX <= self.pixels && (ch.block + 1) * OC <= self.o {
-            return sse::block(self, x, w, ch, p, y);
+            return sse::store(self, ch, p, sse::block_vectors(x, w, p), y);
         }
         #[cfg(test)]
         if !self.vectors {
@@ -672,23 +672,6 @@ mod sse {
             }
         }
         4 * blocks
-    }
-
-    /// A whole block: its sums, then their store. Out of line: inlined into the loop over
-    /// pixel blocks, the compiler kept one running pointer per stored vector (24, on the
-    /// stack) and added the block's stride to each of them per block, and spilled the sums;
-    /// the NAO's profile counted ~190 instructions a block besides the sums. Here each call
-    /// computes its few addresses from `p`.
-    #[inline(never)]
-    pub(super) fn block(
-        out: &Out,
-        x: &Interleaved,
-        w: &[Quad],
-        ch: &Channels,
-        p: usize,
-        y: &mut [f32],
-    ) {
-        store(out, ch, p, block_vectors(x, w, p), y)
     }
 
     /// [`super::Out::store_lanes`] for a whole block (4 output channels x 12 pixels), 4 values
