@@ -1,12 +1,11 @@
 //! 3x3 depthwise convolution, f32, one pass per channel plane (CHW) or per image row (HWC), with
 //! the bias and an optional clamp (ReLU6) in the same pass.
 //!
-//! CHW: the input is first copied into a zero-padded scratch plane, so every tap reads a plain
-//! contiguous run; each output row is then computed a vector of outputs at a time (8 with
-//! AVX2 here, 4 with SSE on the NAO) and written with its clamp. For a stride-2 conv the padded
-//! plane is split into its four row/column-parity phases, which turns the strided taps into
-//! contiguous ones too. HWC: the input is read where it is, a group of channels at a time, the
-//! taps in the padding skipped at the border.
+//! CHW: the input is first copied into a zero-padded scratch plane, so every tap of the inner
+//! loop reads a plain contiguous run and the compiler vectorises it (AVX2 here, SSE on the
+//! NAO). For a stride-2 conv the padded plane is split into its four row/column-parity phases,
+//! which turns the strided taps into contiguous ones too. HWC: the input is read where it is,
+//! a group of channels at a time, the taps in the padding skipped at the border.
 
 use std::cell::RefCell;
 
@@ -120,14 +119,16 @@ impl Depthwise3x3 {
         let c = self.geometry.channels;
         let ([h, w], [oh, ow]) = (self.geometry.input_hw, self.geometry.output_hw);
         ensure!(x.len() == c * h * w && y.len() == c * oh * ow);
-        SCRATCH.with_borrow_mut(|scratch| dispatch(&args, y, scratch));
+        let portable = portable_wanted()?;
+        SCRATCH.with_borrow_mut(|scratch| dispatch(&args, y, scratch, portable));
         Ok(())
     }
 }
 
 thread_local! {
-    /// The padded planes, reused from call to call (MoveNet's largest padded input is ~1.2 MB).
-    static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    /// Padded planes and one flat output plane, reused from call to call (MoveNet's largest
+    /// padded input is ~1.2 MB).
+    static SCRATCH: RefCell<(Vec<f32>, Vec<f32>)> = const { RefCell::new((Vec::new(), Vec::new())) };
 }
 
 struct Args<'a> {
@@ -138,25 +139,50 @@ struct Args<'a> {
     clamp: Option<(f32, f32)>,
 }
 
+/// Overrides which build of the depthwise kernels runs: `auto` (the default: AVX2+FMA where the
+/// CPU has them) or `portable` (the NAO's SSE build whatever the CPU: for counting its
+/// instructions on another machine, `valgrind --tool=callgrind`).
+pub const DEPTHWISE_ENV: &str = "REFSENSE_DEPTHWISE";
+
+/// Whether [`DEPTHWISE_ENV`] asks for the portable build (read once).
+fn portable_wanted() -> TractResult<bool> {
+    static WANTED: std::sync::OnceLock<Result<bool, String>> = std::sync::OnceLock::new();
+    let wanted =
+        WANTED.get_or_init(
+            || match std::env::var(DEPTHWISE_ENV).as_deref().unwrap_or("auto") {
+                "auto" => Ok(false),
+                "portable" => Ok(true),
+                other => Err(format!(
+                    "{DEPTHWISE_ENV}={other:?}: expected auto or portable"
+                )),
+            },
+        );
+    wanted.clone().map_err(|e| format_err!("{e}"))
+}
+
 /// The AVX2+FMA build of the kernels where the CPU has them (this machine), the portable one
-/// otherwise (SSE on the NAO's Atom).
-fn dispatch(a: &Args, y: &mut [f32], scratch: &mut Vec<f32>) {
+/// otherwise (SSE on the NAO's Atom) or when [`DEPTHWISE_ENV`] asks for it.
+fn dispatch(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>), portable: bool) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+    if !portable
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma")
+    {
         // SAFETY: the CPU has AVX2 and FMA.
         return unsafe { dispatch_avx2_fma(a, y, scratch) };
     }
+    let _ = portable; // (the only build elsewhere)
     run_layout::<false>(a, y, scratch)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn dispatch_avx2_fma(a: &Args, y: &mut [f32], scratch: &mut Vec<f32>) {
+unsafe fn dispatch_avx2_fma(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>)) {
     run_layout::<true>(a, y, scratch)
 }
 
 #[inline(always)]
-fn run_layout<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut Vec<f32>) {
+fn run_layout<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>)) {
     match a.g.layout {
         Layout::Chw => chw::<FMA>(a, y, scratch),
         Layout::Hwc => hwc::<FMA>(a, y),
@@ -177,21 +203,11 @@ fn zeroed(v: &mut Vec<f32>, len: usize) -> &mut [f32] {
 
 /// CHW: the zero-padded input plane is split into its `stride x stride` phases (row and column
 /// parity for stride 2), so that every tap of every output reads its phase plane at one fixed
-/// offset from the output's flat index. Then, per output row, `L` outputs at a time (4 on SSE,
-/// 8 with AVX2): 9 multiply-adds of `L` lanes from the bias, the clamp, and the row's outputs
-/// written (the last group of a row may be partial). The phase planes carry `L` values of
-/// slack so the last group of the last row reads inside them.
+/// offset from the output's flat index. One channel is then a single flat loop of 9
+/// multiply-adds per output, vectorised across the plane whatever its width (6 to 96 here);
+/// the columns past the output width are computed and dropped.
 #[inline(always)]
-fn chw<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut Vec<f32>) {
-    if FMA {
-        chw_lanes::<FMA, 8>(a, y, scratch)
-    } else {
-        chw_lanes::<FMA, 4>(a, y, scratch)
-    }
-}
-
-#[inline(always)]
-fn chw_lanes<const FMA: bool, const L: usize>(a: &Args, y: &mut [f32], scratch: &mut Vec<f32>) {
+fn chw<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>)) {
     let g = a.g;
     let s = g.stride;
     let ([h, w], [oh, ow]) = (g.input_hw, g.output_hw);
@@ -199,16 +215,16 @@ fn chw_lanes<const FMA: bool, const L: usize>(a: &Args, y: &mut [f32], scratch: 
     let [pt, pl] = g.pad_before;
     let (qh, qw) = (ph.div_ceil(s), pw.div_ceil(s));
     let phase_len = qh * qw;
-    let phases = zeroed(scratch, s * s * phase_len + L);
+    let phases = zeroed(&mut scratch.0, s * s * phase_len);
+    // flat outputs: row oy at oy * qw, the last one ends at its last valid column
+    let n = (oh - 1) * qw + ow;
+    // every element is written before it is read: sized, not zeroed
+    scratch.1.resize(scratch.1.len().max(n), 0.0);
+    let flat = &mut scratch.1[..n];
     let offsets: [usize; 9] = core::array::from_fn(|tap| {
         let (ky, kx) = (tap / 3, tap % 3);
         ((ky % s) * s + kx % s) * phase_len + (ky / s) * qw + kx / s
     });
-    let groups = ow.div_ceil(L);
-    // the furthest read: the last row's last group, at the largest offset
-    let furthest = offsets.iter().max().unwrap() + (oh - 1) * qw + groups * L;
-    assert!(furthest <= phases.len());
-    assert!(a.x.len() == g.channels * h * w && y.len() == g.channels * oh * ow);
     for ch in 0..g.channels {
         let src = &a.x[ch * h * w..][..h * w];
         for r in 0..h {
@@ -235,23 +251,18 @@ fn chw_lanes<const FMA: bool, const L: usize>(a: &Args, y: &mut [f32], scratch: 
         }
         // the padding is never written, so it stays zero for the next channel
         let k: [f32; 9] = a.kernel[ch * 9..][..9].try_into().unwrap();
+        let taps: [&[f32]; 9] = core::array::from_fn(|t| &phases[offsets[t]..][..n]);
         let b = a.bias[ch];
-        let taps: [*const f32; 9] = offsets.map(|o| phases[o..].as_ptr());
-        let out = &mut y[ch * oh * ow..][..oh * ow];
-        for (oy, row) in out.chunks_exact_mut(ow).enumerate() {
-            for (group, dst) in row.chunks_mut(L).enumerate() {
-                let i = oy * qw + group * L;
-                let mut acc = [b; L];
-                for (tap, kt) in taps.iter().zip(k) {
-                    // SAFETY: `offsets[t] + i + L <= furthest <= phases.len()` (checked above)
-                    let src = unsafe { tap.add(i).cast::<[f32; L]>().read_unaligned() };
-                    for j in 0..L {
-                        acc[j] = madd::<FMA>(kt, src[j], acc[j]);
-                    }
-                }
-                clamp(&mut acc, a.clamp);
-                dst.copy_from_slice(&acc[..dst.len()]);
+        for i in 0..n {
+            let mut acc = b;
+            for t in 0..9 {
+                acc = madd::<FMA>(k[t], taps[t][i], acc);
             }
+            flat[i] = acc;
+        }
+        let out = &mut y[ch * oh * ow..][..oh * ow];
+        for (oy, o) in out.chunks_exact_mut(ow).enumerate() {
+            copy_clamped(o, &flat[oy * qw..][..ow], a.clamp);
         }
     }
 }
@@ -402,6 +413,25 @@ fn hwc_lanes<const FMA: bool, const L: usize>(a: &Args, y: &mut [f32]) {
                 let o = &mut y[(oy * ow + ox) * c + ch..][..1];
                 o[0] = acc;
                 clamp(o, a.clamp);
+            }
+        }
+    }
+}
+
+/// `src` into `dst`, clamped as [`clamp`] does, in one pass (a row copy, then the clamp,
+/// cost a libc call and a second pass per row).
+#[inline(always)]
+fn copy_clamped(dst: &mut [f32], src: &[f32], lo_hi: Option<(f32, f32)>) {
+    match lo_hi {
+        Some((lo, hi)) => {
+            for (d, &v) in dst.iter_mut().zip(src) {
+                let x = if v < lo { lo } else { v };
+                *d = if x > hi { hi } else { x };
+            }
+        }
+        None => {
+            for (d, &v) in dst.iter_mut().zip(src) {
+                *d = v;
             }
         }
     }
@@ -583,7 +613,7 @@ mod tests {
                                     bias: &b,
                                     clamp,
                                 };
-                                let mut scratch = vec![7.0; 3];
+                                let mut scratch = (vec![7.0; 3], vec![-1.0; 5]);
                                 let mut got = vec![f32::NAN; want.len()];
                                 run_layout::<false>(&args, &mut got, &mut scratch);
                                 assert_close(&got, &want, &format!("portable {g:?} {clamp:?}"));
