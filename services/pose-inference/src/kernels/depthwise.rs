@@ -62,6 +62,16 @@ impl Geometry {
         Ok(())
     }
 
+    /// The input row and column that tap `t` (`ky * 3 + kx`) of output `[oy, ox]` reads, or
+    /// `None` where it falls in the padding.
+    #[inline(always)]
+    pub fn tap(&self, [oy, ox]: [usize; 2], t: usize) -> Option<[usize; 2]> {
+        let ([h, w], s, [pt, pl]) = (self.input_hw, self.stride, self.pad_before);
+        let r = (oy * s + t / 3).checked_sub(pt).filter(|&r| r < h)?;
+        let col = (ox * s + t % 3).checked_sub(pl).filter(|&col| col < w)?;
+        Some([r, col])
+    }
+
     /// Rows / columns of the zero-padded plane the taps read.
     fn padded(&self) -> [usize; 2] {
         core::array::from_fn(|a| {
@@ -327,11 +337,7 @@ fn hwc_lanes<const FMA: bool, const L: usize>(a: &Args, y: &mut [f32]) {
     assert!(a.x.len() == h * w * c && y.len() == oh * ow * c);
     assert!(a.kernel.len() == 9 * c && a.bias.len() == c);
     // the input at tap t of output (oy, ox), if not in the padding
-    let tap = |oy: usize, ox: usize, t: usize| {
-        let r = (oy * s + t / 3).checked_sub(pt)?;
-        let col = (ox * s + t % 3).checked_sub(pl)?;
-        (r < h && col < w).then_some((r * w + col) * c)
-    };
+    let tap = |oy: usize, ox: usize, t: usize| g.tap([oy, ox], t).map(|[r, col]| (r * w + col) * c);
     // the outputs whose 3 taps along an axis of n inputs are all inside: o * s >= pad and
     // o * s - pad + 2 < n
     let inner = |pad: usize, n: usize, outs: usize| {

@@ -134,7 +134,6 @@ impl GatheredHead {
         let g = &self.geometry;
         let ([h, w], c, out) = (g.input_hw, g.channels, self.outputs());
         ensure!(x.len() == c * h * w && y.len() == cells.len() * out);
-        let [pt, pl] = g.pad_before;
         let (mut a, mut b) = (Vec::with_capacity(c), Vec::new());
         for (cell, row) in cells.iter().zip(y.chunks_exact_mut(out)) {
             let [batch, cy, cx] = *cell;
@@ -151,9 +150,7 @@ impl GatheredHead {
                 let taps = &self.kernel[ch * 9..][..9];
                 let mut v = self.bias[ch];
                 for (t, k) in taps.iter().enumerate() {
-                    let r = (cy + t / 3).checked_sub(pt).filter(|&r| r < h);
-                    let col = (cx + t % 3).checked_sub(pl).filter(|&col| col < w);
-                    if let (Some(r), Some(col)) = (r, col) {
+                    if let Some([r, col]) = g.tap([cy, cx], t) {
                         v += k * plane[r * w + col];
                     }
                 }

@@ -15,9 +15,9 @@ use tract_onnx::tract_core::ops::einsum::EinSum;
 use tract_onnx::tract_core::ops::math::{Max, Min};
 
 use super::depthwise_pass::DepthwiseConv;
-use super::graph::{const_of, f32_shapes, scalar_const};
+use super::graph::{const_of, f32_shapes};
 use super::head::{Dense, GatheredHead};
-use super::pointwise_pass::{bin_op, one_by_one, sole_consumer, tail};
+use super::pointwise_pass::{bin_op, by_const_after, one_by_one, sole_consumer, tail};
 
 /// The most 1x1 convs a head may have.
 const MAX_LAYERS: usize = 4;
@@ -145,13 +145,9 @@ fn layer(model: &TypedModel, conv: usize, end: usize) -> Option<(Dense, [usize; 
 
 /// A `max` by a constant alone after node `id` (a ReLU): its bound and node.
 fn relu_after(model: &TypedModel, id: usize) -> Option<(f32, usize)> {
-    let (max, 0) = sole_consumer(model, OutletId::new(id, 0))? else {
-        return None;
-    };
-    let max = bin_op::<Max>(max)?;
-    let lo = scalar_const(model, max.inputs[1])?;
+    let (lo, max) = by_const_after::<Max>(model, id)?;
     // a `min` after it would be a clamp, which `tail` reads
-    let then_min = sole_consumer(model, OutletId::new(max.id, 0))
+    let then_min = sole_consumer(model, OutletId::new(max, 0))
         .is_some_and(|(n, _)| bin_op::<Min>(n).is_some());
-    (!then_min).then_some((lo, max.id))
+    (!then_min).then_some((lo, max))
 }

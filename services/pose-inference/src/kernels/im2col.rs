@@ -52,17 +52,13 @@ impl Im2col3x3 {
     #[inline(always)]
     fn patches<const C: usize>(&self, x: &[f32], y: &mut [f32]) {
         let g = &self.geometry;
-        let ([h, w], ow, s) = (g.input_hw, g.output_hw[1], g.stride);
+        let (w, ow) = (g.input_hw[1], g.output_hw[1]);
         let c = if C == 0 { g.channels } else { C };
-        let [pt, pl] = g.pad_before;
         for (p, patch) in y.chunks_exact_mut(9 * c).enumerate() {
-            let (oy, ox) = (p / ow, p % ow);
             for (t, dst) in patch.chunks_exact_mut(c).enumerate() {
-                let r = (oy * s + t / 3).checked_sub(pt).filter(|&r| r < h);
-                let col = (ox * s + t % 3).checked_sub(pl).filter(|&col| col < w);
-                match (r, col) {
-                    (Some(r), Some(col)) => dst.copy_from_slice(&x[(r * w + col) * c..][..c]),
-                    _ => dst.fill(0.0),
+                match g.tap([p / ow, p % ow], t) {
+                    Some([r, col]) => dst.copy_from_slice(&x[(r * w + col) * c..][..c]),
+                    None => dst.fill(0.0),
                 }
             }
         }

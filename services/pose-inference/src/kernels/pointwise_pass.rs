@@ -98,20 +98,22 @@ pub(super) fn tail(
     Some(t)
 }
 
+/// The binary op `T` by a constant that alone reads node `id`'s output, as its first operand:
+/// the constant and the node.
+pub(super) fn by_const_after<T: BinMiniOp>(model: &TypedModel, id: usize) -> Option<(f32, usize)> {
+    let (node, 0) = sole_consumer(model, OutletId::new(id, 0))? else {
+        return None;
+    };
+    let node = bin_op::<T>(node)?;
+    Some((scalar_const(model, node.inputs[1])?, node.id))
+}
+
 /// The `max` then `min` by constants that follow node `id`'s output, if they do (alone): the
 /// bounds and the `min` node.
 pub(super) fn clamp_after(model: &TypedModel, id: usize) -> Option<((f32, f32), usize)> {
-    let (max, 0) = sole_consumer(model, OutletId::new(id, 0))? else {
-        return None;
-    };
-    let max = bin_op::<Max>(max)?;
-    let lo = scalar_const(model, max.inputs[1])?;
-    let (min, 0) = sole_consumer(model, OutletId::new(max.id, 0))? else {
-        return None;
-    };
-    let min = bin_op::<Min>(min)?;
-    let hi = scalar_const(model, min.inputs[1])?;
-    Some(((lo, hi), min.id))
+    let (lo, max) = by_const_after::<Max>(model, id)?;
+    let (hi, min) = by_const_after::<Min>(model, max)?;
+    Some(((lo, hi), min))
 }
 
 /// A decluttered 1x1 conv: tract's f32 `EinSum` of an input with constant `[o, k]` weights (or
