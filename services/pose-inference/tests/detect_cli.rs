@@ -226,6 +226,44 @@ fn int16_one_by_one_convs_give_tracts_gestures_on_every_real_frame() {
 }
 
 #[test]
+fn the_depthwise_override_runs_the_portable_build_or_refuses_an_unknown_value() {
+    let img = testdata("pose2sim_cam01_f010_lb192.png");
+    let with = |depthwise: &str| {
+        Command::new(env!("CARGO_BIN_EXE_pose-inference"))
+            .env("REFSENSE_DEPTHWISE", depthwise)
+            .args(["detect", img.as_str()])
+            .output()
+            .unwrap()
+    };
+    // the NAO's SSE build gives the same answer as this machine's
+    let (auto, portable) = (json_lines(&with("auto")), json_lines(&with("portable")));
+    assert_eq!(auto.len(), 1);
+    assert_eq!(auto[0]["gesture"], portable[0]["gesture"]);
+    let values = |l: &Value| -> Vec<f64> {
+        let kps = l["keypoints"].as_array().unwrap();
+        kps.iter()
+            .flat_map(|k| k.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()))
+            .collect()
+    };
+    let (a, b) = (values(&auto[0]), values(&portable[0]));
+    assert_eq!(a.len(), 17 * 3);
+    // FMA against separate multiply and add: the last bits of f32, nothing more
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 0.01, "keypoints {worst} apart");
+    let bad = with("avx");
+    assert!(!bad.status.success());
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        stderr.contains("REFSENSE_DEPTHWISE=\"avx\"") && stderr.contains("auto or portable"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn the_1x1_conv_override_refuses_an_unknown_value() {
     let bad = detect_with("fast", &[&testdata("pose2sim_cam01_f010_lb192.png")]);
     assert!(!bad.status.success());
