@@ -272,7 +272,7 @@ fn chw<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f3
         }
         let out = &mut y[ch * oh * ow..][..oh * ow];
         for (oy, o) in out.chunks_exact_mut(ow).enumerate() {
-            copy_clamped(o, &flat[oy * qw..][..ow], a.clamp);
+            copy_clamped::<FMA>(o, &flat[oy * qw..][..ow], a.clamp);
         }
     }
 }
@@ -425,9 +425,15 @@ fn hwc_lanes<const FMA: bool, const L: usize>(a: &Args, y: &mut [f32]) {
 }
 
 /// `src` into `dst`, clamped as [`clamp`] does, in one pass (a row copy, then the clamp,
-/// cost a libc call and a second pass per row).
+/// cost a libc call and a second pass per row). The SSE build takes 4 values a step and ends
+/// with the row's last 4 (overlapping the step before when the width is not a multiple of 4):
+/// MoveNet's rows of 6 and 12 went one value at a time after the compiler's 8-value loop.
 #[inline(always)]
-fn copy_clamped(dst: &mut [f32], src: &[f32], lo_hi: Option<(f32, f32)>) {
+fn copy_clamped<const FMA: bool>(dst: &mut [f32], src: &[f32], lo_hi: Option<(f32, f32)>) {
+    #[cfg(target_arch = "x86_64")]
+    if !FMA && dst.len() >= 4 {
+        return copy_clamped_sse(dst, src, lo_hi);
+    }
     match lo_hi {
         Some((lo, hi)) => {
             for (d, &v) in dst.iter_mut().zip(src) {
@@ -440,6 +446,40 @@ fn copy_clamped(dst: &mut [f32], src: &[f32], lo_hi: Option<(f32, f32)>) {
                 *d = v;
             }
         }
+    }
+}
+
+/// [`copy_clamped`] 4 values a step for rows of at least 4: `maxps(lo, v)` then `minps(hi,
+/// x)` are [`clamp`]'s comparisons (each gives its second operand, the value, when it is NaN).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn copy_clamped_sse(dst: &mut [f32], src: &[f32], lo_hi: Option<(f32, f32)>) {
+    use core::arch::x86_64::*;
+    /// `f` of every 4 values of `src` into `dst`, the last 4 included.
+    #[inline(always)]
+    fn run(dst: &mut [f32], src: &[f32], f: impl Fn(__m128) -> __m128) {
+        let n = dst.len();
+        assert!(n >= 4 && src.len() >= n);
+        let (s, d) = (src.as_ptr(), dst.as_mut_ptr());
+        // SAFETY: SSE is baseline on x86-64; every load and store takes 4 values from an
+        // index `<= n - 4`, inside `src` and `dst` (checked above).
+        unsafe {
+            let mut i = 0;
+            while i + 4 < n {
+                _mm_storeu_ps(d.add(i), f(_mm_loadu_ps(s.add(i))));
+                i += 4;
+            }
+            _mm_storeu_ps(d.add(n - 4), f(_mm_loadu_ps(s.add(n - 4))));
+        }
+    }
+    match lo_hi {
+        Some((lo, hi)) => {
+            // SAFETY: SSE is baseline on x86-64
+            let (lo, hi) = unsafe { (_mm_set1_ps(lo), _mm_set1_ps(hi)) };
+            // SAFETY: as above
+            run(dst, src, |v| unsafe { _mm_min_ps(hi, _mm_max_ps(lo, v)) })
+        }
+        None => run(dst, src, |v| v),
     }
 }
 
