@@ -248,8 +248,10 @@ impl Pointwise {
                 let w = &self.packed[block * rows..(block + 1) * rows];
                 let ch = Channels {
                     block,
-                    scale: std::array::from_fn(|j| x_step * self.w_step[block * OC + j]),
-                    bias: &self.bias[block * OC..(block + 1) * OC],
+                    scale: std::array::from_fn(|j| {
+                        Splat([x_step * self.w_step[block * OC + j]; 4])
+                    }),
+                    bias: std::array::from_fn(|j| Splat([self.bias[block * OC + j]; 4])),
                 };
                 for p in (0..pixels).step_by(PX) {
                     out.block(&xi, w, &ch, p, y);
@@ -417,12 +419,19 @@ struct Out<'a> {
 }
 
 /// A block's output channels: `OC` from `block * OC` on, each one's step and bias.
-struct Channels<'a> {
+struct Channels {
     block: usize,
     /// `x step * w step[o]`: what one unit of a sum is worth.
-    scale: [f32; OC],
-    bias: &'a [f32],
+    scale: [Splat; OC],
+    bias: [Splat; OC],
 }
+
+/// One value in the 4 lanes of an SSE vector, aligned: the store loads it with one `movaps`.
+/// (As one `f32` each, the compiler broadcast the 8 again at every block, `movss` and
+/// `shufps`: the sum loop leaves no register to keep them in.)
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(16))]
+struct Splat([f32; 4]);
 
 impl Out<'_> {
     /// Computes and writes the block's output channels for the pixels from `p` (up to 12, fewer
@@ -437,6 +446,16 @@ impl Out<'_> {
         if !self.vectors {
             return self.store_lanes(ch, p, &block_sums_lanes(x, w, p), y);
         }
+        self.edge_block(x, w, ch, p, y);
+    }
+
+    /// A block at the end of the pixels or of the output channels (every block off x86-64):
+    /// the sums, then the lane form's writing. Out of line on x86-64, where it is rare
+    /// (MoveNet: the last block of the 17- and 1-channel heads): inlined into the pixel loop,
+    /// its per-value addresses became 36 running offsets of that loop, spilled to the stack
+    /// and added to at every block (~40 instructions a block on the NAO's profile).
+    #[cfg_attr(target_arch = "x86_64", cold, inline(never))]
+    fn edge_block(&self, x: &Interleaved, w: &[Quad], ch: &Channels, p: usize, y: &mut [f32]) {
         self.store_lanes(ch, p, &block_sums(x, w, p), y);
     }
 
@@ -454,7 +473,7 @@ impl Out<'_> {
                 } else {
                     oc * self.pixels + p + i
                 };
-                let mut r = s as f32 * ch.scale[j] + ch.bias[j];
+                let mut r = s as f32 * ch.scale[j].0[0] + ch.bias[j].0[0];
                 if let Some(res) = self.residual {
                     r += res[at];
                 }
@@ -653,7 +672,10 @@ mod sse {
         unsafe {
             let vinv = _mm_set1_ps(inv);
             let level = |at: *const f32| _mm_cvtps_epi32(_mm_mul_ps(_mm_loadu_ps(at), vinv));
-            let base = scratch.as_mut_ptr();
+            // pixel p's pair in row 0, then a row (`stride` vectors) further per pair: one
+            // pointer stepped along, not a multiply per store
+            let mut dst = scratch.as_mut_ptr().add(p / 4).cast::<i32>().add(p % 4);
+            let row = stride * (size_of::<Pair16>() / size_of::<i32>());
             for b in 0..blocks {
                 let at = values.as_ptr().add(8 * b);
                 // 4 pairs, each one i32 (the even channel in the low half)
@@ -664,10 +686,9 @@ mod sse {
                     _mm_cvtsi128_si32(_mm_shuffle_epi32::<0xAA>(four)),
                     _mm_cvtsi128_si32(_mm_shuffle_epi32::<0xFF>(four)),
                 ];
-                for (j, v) in lanes.into_iter().enumerate() {
-                    let row = base.add((4 * b + j) * stride + p / 4);
-                    let dst = (*row).0.as_mut_ptr().add(2 * (p % 4)).cast::<i32>();
+                for v in lanes {
                     dst.write_unaligned(v);
+                    dst = dst.wrapping_add(row);
                 }
             }
         }
@@ -682,10 +703,11 @@ mod sse {
     pub(super) fn store(out: &Out, ch: &Channels, p: usize, sums: Vectors, y: &mut [f32]) {
         let first = ch.block * OC;
         assert!(first + OC <= out.o && p + PX <= out.pixels && y.len() == out.o * out.pixels);
-        assert!(ch.bias.len() >= OC && out.residual.is_none_or(|r| r.len() == y.len()));
+        assert!(out.residual.is_none_or(|r| r.len() == y.len()));
         // SAFETY: SSE2 is baseline on x86-64. Every store (and residual load) takes 4 values
         // from `at`, which is at most `(first + 3) * pixels + p + 8` (planes) or `(p + 11) * o
-        // + first` (channels last), so it ends inside `y` (checked above).
+        // + first` (channels last), so it ends inside `y` (checked above). The aligned loads
+        // read the 4 lanes of a `Splat` (16-byte aligned by its type).
         unsafe {
             let clamp = out.clamp.map(|(lo, hi)| (_mm_set1_ps(lo), _mm_set1_ps(hi)));
             let mut finish = |mut r: __m128, at: usize| {
@@ -698,7 +720,10 @@ mod sse {
                 _mm_storeu_ps(y.as_mut_ptr().add(at), r);
             };
             let scaled: [[__m128; PX / 4]; OC] = core::array::from_fn(|j| {
-                let (s, b) = (_mm_set1_ps(ch.scale[j]), _mm_set1_ps(ch.bias[j]));
+                let (s, b) = (
+                    _mm_load_ps(ch.scale[j].0.as_ptr()),
+                    _mm_load_ps(ch.bias[j].0.as_ptr()),
+                );
                 sums[j].map(|v| _mm_add_ps(_mm_mul_ps(_mm_cvtepi32_ps(v), s), b))
             });
             if out.channels_last {
