@@ -261,6 +261,15 @@ fn the_depthwise_override_runs_the_portable_build_or_refuses_an_unknown_value() 
         stderr.contains("REFSENSE_DEPTHWISE=\"avx\"") && stderr.contains("auto or portable"),
         "{stderr}"
     );
+    // refused when the model loads, before any frame: also with no image to run on
+    let none = Command::new(env!("CARGO_BIN_EXE_pose-inference"))
+        .env("REFSENSE_DEPTHWISE", "avx")
+        .args(["detect", "/nonexistent/refsense-frame.png"])
+        .output()
+        .unwrap();
+    assert!(!none.status.success());
+    let stderr = String::from_utf8_lossy(&none.stderr);
+    assert!(stderr.contains("REFSENSE_DEPTHWISE=\"avx\""), "{stderr}");
 }
 
 #[test]

@@ -154,8 +154,9 @@ struct Args<'a> {
 /// instructions on another machine, `valgrind --tool=callgrind`).
 pub const DEPTHWISE_ENV: &str = "REFSENSE_DEPTHWISE";
 
-/// Whether [`DEPTHWISE_ENV`] asks for the portable build (read once).
-fn portable_wanted() -> TractResult<bool> {
+/// Whether [`DEPTHWISE_ENV`] asks for the portable build (read once; checked when the pass
+/// puts the kernels in, so a bad value fails the model's load).
+pub(super) fn portable_wanted() -> TractResult<bool> {
     static WANTED: std::sync::OnceLock<Result<bool, String>> = std::sync::OnceLock::new();
     let wanted =
         WANTED.get_or_init(

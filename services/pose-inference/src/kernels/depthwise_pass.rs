@@ -7,7 +7,7 @@ use tract_onnx::prelude::*;
 use tract_onnx::tract_core::ops::binary::{OptBinChain, TypedBinOp};
 use tract_onnx::tract_core::ops::math::{Max, Min};
 
-use super::depthwise::{Depthwise3x3, Geometry, Layout};
+use super::depthwise::{Depthwise3x3, Geometry, Layout, portable_wanted};
 use super::graph::{const_of, conv3x3, f32_shapes, only_consumer, scalar_const};
 
 /// What the decluttered model says of one depthwise conv: the optimised plan keeps the node's
@@ -147,6 +147,8 @@ pub(super) fn replace_depthwise(
     convs: &HashMap<String, DepthwiseConv>,
     clamps: &mut usize,
 ) -> TractResult<usize> {
+    // a bad REFSENSE_DEPTHWISE is an error when the model loads, not at its first frame
+    portable_wanted()?;
     let mut n = 0;
     for id in model.eval_order()? {
         let node = model.node(id);
