@@ -228,13 +228,14 @@ fn int16_one_by_one_convs_give_tracts_gestures_on_every_real_frame() {
 #[test]
 fn the_depthwise_override_runs_the_portable_build_or_refuses_an_unknown_value() {
     let img = testdata("pose2sim_cam01_f010_lb192.png");
-    let with = |depthwise: &str| {
+    let detect_on = |depthwise: &str, image: &str| {
         Command::new(env!("CARGO_BIN_EXE_pose-inference"))
             .env("REFSENSE_DEPTHWISE", depthwise)
-            .args(["detect", img.as_str()])
+            .args(["detect", image])
             .output()
             .unwrap()
     };
+    let with = |depthwise: &str| detect_on(depthwise, &img);
     // the NAO's SSE build gives the same answer as this machine's
     let (auto, portable) = (json_lines(&with("auto")), json_lines(&with("portable")));
     assert_eq!(auto.len(), 1);
@@ -262,11 +263,7 @@ fn the_depthwise_override_runs_the_portable_build_or_refuses_an_unknown_value() 
         "{stderr}"
     );
     // refused when the model loads, before any frame: also with no image to run on
-    let none = Command::new(env!("CARGO_BIN_EXE_pose-inference"))
-        .env("REFSENSE_DEPTHWISE", "avx")
-        .args(["detect", "/nonexistent/refsense-frame.png"])
-        .output()
-        .unwrap();
+    let none = detect_on("avx", "/nonexistent/refsense-frame.png");
     assert!(!none.status.success());
     let stderr = String::from_utf8_lossy(&none.stderr);
     assert!(stderr.contains("REFSENSE_DEPTHWISE=\"avx\""), "{stderr}");
