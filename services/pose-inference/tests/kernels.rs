@@ -66,6 +66,7 @@ const DEPTHWISE_AND_RESIZES: Replaced = Replaced {
     pointwise: 0,
     convs: 0,
     heads: 2,
+    pairs: 0,
 };
 
 #[test]
@@ -84,9 +85,12 @@ fn movenet_with_every_refsense_kernel_finds_tracts_keypoints_within_a_pixel() {
     // moves a keypoint by hundredths of a pixel, except where two heatmap cells nearly tie
     // and the other one wins: then by a cell (4 px) or more, and the score is the other
     // cell's. Issue #15's bound: a mean error <= 1 px at 192x192.
+    // 16 of the 17 clamped depthwise convs write their 1x1 projection's integers directly
+    // (the first, channels last, does not).
     let all = Replaced {
         pointwise: 45,
         convs: 1,
+        pairs: 16,
         ..DEPTHWISE_AND_RESIZES
     };
     let (mut sum, mut n, mut within) = (0.0f64, 0usize, 0usize);
@@ -422,6 +426,68 @@ fn one_by_one_convs_built_from_tracts_einsum_give_tracts_answers() {
     // 5 layouts x 8 conv shapes x 4 sizes x 2 clamps, and the residual for the 3 square convs
     // where input and output are alike (OHW from IHW, NOHW from NIHW)
     assert_eq!(n, 5 * 8 * 4 * 2 + 2 * 3 * 4 * 2);
+}
+
+/// A depthwise conv (CHW) and a 1x1 conv of `o` channels after it (`NIHW,OI->NOHW` with its
+/// bias); with `tee`, the depthwise conv's output is a model output too.
+fn depthwise_then_pointwise(
+    c: usize,
+    o: usize,
+    hw: [usize; 2],
+    stride: usize,
+    relu6: bool,
+    tee: bool,
+) -> (TypedModel, Tensor) {
+    let padding = PaddingSpec::Explicit(tvec!(1, 1), tvec!(1, 1));
+    let (mut model, input) = depthwise_model(DataFormat::NCHW, c, hw, padding, stride, relu6);
+    let dw = model.outputs[0];
+    let weights = Tensor::from_shape(&[o, c], &values(o * c, 3.0)).unwrap();
+    let weights = model.add_const("w", weights).unwrap();
+    let bias = Tensor::from_shape(&[1, o, 1, 1], &values(o, 4.0)).unwrap();
+    let bias = model.add_const("pw.b", bias).unwrap();
+    let einsum = EinSum::new("NIHW,OI->NOHW".parse().unwrap(), f32::datum_type());
+    let y = model.wire_node("pw", einsum, &[dw, weights]).unwrap();
+    let y = model
+        .wire_node(
+            "pw.bias",
+            tract_onnx::tract_core::ops::math::add(),
+            &[y[0], bias],
+        )
+        .unwrap();
+    let outputs = if tee { vec![y[0], dw] } else { vec![y[0]] };
+    model.select_output_outlets(&outputs).unwrap();
+    (model, input)
+}
+
+#[test]
+fn a_clamped_depthwise_conv_writes_its_one_by_one_convs_integers_and_gives_tracts_answers() {
+    let mut n = 0;
+    for (c, o, hw) in [
+        (8, 4, [12, 12]),
+        (13, 6, [7, 10]),
+        (32, 8, [6, 6]),
+        (6, 12, [24, 24]),
+    ] {
+        for stride in [1, 2] {
+            for relu6 in [false, true] {
+                for tee in [false, true] {
+                    let what = format!("{c}->{o} {hw:?} s{stride} relu6 {relu6} tee {tee}");
+                    let (model, input) = depthwise_then_pointwise(c, o, hw, stride, relu6, tee);
+                    let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
+                    assert_eq!((replaced.depthwise, replaced.pointwise), (1, 1), "{what}");
+                    // only a clamped conv read by the 1x1 conv alone
+                    let fused = usize::from(relu6 && !tee);
+                    assert_eq!(replaced.pairs, fused, "{what}: {replaced:?}");
+                    // 16-bit integers, as the 1x1 conv test above: inputs up to 6 (the clamp)
+                    // or the depthwise sums' ~10, weights up to 2.5
+                    let tol = 1e-4 * c as f32 * 25.0;
+                    assert!(d <= tol, "{what}: max abs diff {d}, tolerance {tol}");
+                    n += 1;
+                }
+            }
+        }
+    }
+    assert_eq!(n, 4 * 2 * 2 * 2);
 }
 
 #[test]

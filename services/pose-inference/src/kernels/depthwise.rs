@@ -12,6 +12,8 @@ use std::cell::RefCell;
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::*;
 
+use super::pointwise::Pairs;
+
 /// Memory order of the data tensor (the batch axis, if any, has length 1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Layout {
@@ -90,9 +92,27 @@ pub struct Depthwise3x3 {
     pub bias: Vec<f32>,
     /// `max(lo)` then `min(hi)` on the output, if a clamp was fused.
     pub clamp: Option<(f32, f32)>,
+    /// The output as the integer pairs its 1x1 conv reads, not f32 planes.
+    pub pairs: Option<PairsOut>,
 }
 
 impl Eq for Depthwise3x3 {}
+
+/// How a [`Depthwise3x3`] writes its output as a 1x1 conv's integer input ([`Pairs`]): the
+/// clamp's upper bound becomes `x_levels`, so the kernel and bias are scaled by `x_levels /
+/// hi` once, here, and each output is clamped to the scaled bounds and rounded (to nearest,
+/// ties to even), two channels into each pixel's `i32`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairsOut {
+    pub x_levels: i32,
+    /// `[channel][tap]`, scaled
+    kernel: Vec<f32>,
+    bias: Vec<f32>,
+    /// The clamp's bounds, scaled: `hi` is `x_levels`.
+    lo: f32,
+    hi: f32,
+    pub layout: Pairs,
+}
 
 impl Depthwise3x3 {
     pub fn new(
@@ -115,10 +135,64 @@ impl Depthwise3x3 {
             kernel,
             bias,
             clamp,
+            pairs: None,
         })
     }
 
-    fn run(&self, x: &[f32], y: &mut [f32]) -> TractResult<()> {
+    /// The same conv writing its output as the [`Pairs`] of a 1x1 conv whose input steps are
+    /// `hi / x_levels` (`hi` the clamp's upper bound). Only a CHW conv with a clamp to `[lo,
+    /// hi]`, `0 <= lo < hi` finite, writes pairs: its outputs are never negative and never
+    /// above `hi`.
+    pub fn writing_pairs(mut self, x_levels: i32) -> TractResult<Depthwise3x3> {
+        let g = &self.geometry;
+        let Some((lo, hi)) = self
+            .clamp
+            .filter(|&(lo, hi)| 0.0 <= lo && lo < hi && hi.is_finite())
+        else {
+            bail!(
+                "integer pairs from a depthwise conv clamped to {:?}",
+                self.clamp
+            )
+        };
+        ensure!(
+            g.layout == Layout::Chw && (1..=i16::MAX as i32).contains(&x_levels),
+            "integer pairs of {x_levels} levels from {g:?}"
+        );
+        let inv = x_levels as f32 / hi;
+        let [oh, ow] = g.output_hw;
+        self.pairs = Some(PairsOut {
+            x_levels,
+            kernel: self.kernel.iter().map(|k| k * inv).collect(),
+            bias: self.bias.iter().map(|b| b * inv).collect(),
+            lo: lo * inv,
+            hi: x_levels as f32,
+            layout: Pairs::new(g.channels, oh * ow),
+        });
+        Ok(self)
+    }
+
+    /// [`Depthwise3x3::run`] for [`Depthwise3x3::pairs`]: `y` is the [`Pairs`] layout.
+    pub(super) fn run_pairs(&self, x: &[f32], y: &mut [i32]) -> TractResult<()> {
+        let p = self
+            .pairs
+            .as_ref()
+            .context("a depthwise conv of f32 output")?;
+        let args = Args {
+            g: &self.geometry,
+            x,
+            kernel: &p.kernel,
+            bias: &p.bias,
+            clamp: Some((p.lo, p.hi)),
+        };
+        let c = self.geometry.channels;
+        let [h, w] = self.geometry.input_hw;
+        ensure!(x.len() == c * h * w && y.len() == p.layout.ints());
+        let portable = portable_wanted()?;
+        SCRATCH.with_borrow_mut(|scratch| dispatch_pairs(&args, p.layout, y, scratch, portable));
+        Ok(())
+    }
+
+    pub(super) fn run(&self, x: &[f32], y: &mut [f32]) -> TractResult<()> {
         let args = Args {
             g: &self.geometry,
             x,
@@ -192,6 +266,37 @@ unsafe fn dispatch_avx2_fma(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Ve
     run_layout::<true>(a, y, scratch)
 }
 
+/// [`dispatch`] of [`chw_pairs`].
+fn dispatch_pairs(
+    a: &Args,
+    layout: Pairs,
+    y: &mut [i32],
+    scratch: &mut (Vec<f32>, Vec<f32>),
+    portable: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if !portable
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma")
+    {
+        // SAFETY: the CPU has AVX2 and FMA.
+        return unsafe { dispatch_pairs_avx2_fma(a, layout, y, scratch) };
+    }
+    let _ = portable; // (the only build elsewhere)
+    chw_pairs::<false>(a, layout, y, scratch, true)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn dispatch_pairs_avx2_fma(
+    a: &Args,
+    layout: Pairs,
+    y: &mut [i32],
+    scratch: &mut (Vec<f32>, Vec<f32>),
+) {
+    chw_pairs::<true>(a, layout, y, scratch, true)
+}
+
 #[inline(always)]
 fn run_layout<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>)) {
     match a.g.layout {
@@ -212,31 +317,196 @@ fn zeroed(v: &mut Vec<f32>, len: usize) -> &mut [f32] {
     &mut v[..]
 }
 
-/// CHW: the zero-padded input plane is split into its `stride x stride` phases (row and column
-/// parity for stride 2), so that every tap of every output reads its phase plane at one fixed
-/// offset from the output's flat index. One channel is then a single flat loop of 9
-/// multiply-adds per output, vectorised across the plane whatever its width (6 to 96 here);
-/// the columns past the output width are computed and dropped.
+/// CHW: one channel at a time into its flat output ([`ChwPlan::channel`]), then each output
+/// row copied out with the clamp.
 #[inline(always)]
 fn chw<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>)) {
-    let g = a.g;
-    let s = g.stride;
-    let ([h, w], [oh, ow]) = (g.input_hw, g.output_hw);
-    let [ph, pw] = g.padded();
-    let [pt, pl] = g.pad_before;
-    let (qh, qw) = (ph.div_ceil(s), pw.div_ceil(s));
-    let phase_len = qh * qw;
-    let phases = zeroed(&mut scratch.0, s * s * phase_len);
-    // flat outputs: row oy at oy * qw, the last one ends at its last valid column
-    let n = (oh - 1) * qw + ow;
-    // every element is written before it is read: sized, not zeroed
-    scratch.1.resize(scratch.1.len().max(n), 0.0);
-    let flat = &mut scratch.1[..n];
-    let offsets: [usize; 9] = core::array::from_fn(|tap| {
-        let (ky, kx) = (tap / 3, tap % 3);
-        ((ky % s) * s + kx % s) * phase_len + (ky / s) * qw + kx / s
-    });
-    for ch in 0..g.channels {
+    let plan = ChwPlan::new(a.g);
+    let (phases, flat) = plan.scratch(scratch, 1);
+    let [oh, ow] = a.g.output_hw;
+    for ch in 0..a.g.channels {
+        plan.channel::<FMA>(a, ch, phases, flat);
+        let out = &mut y[ch * oh * ow..][..oh * ow];
+        for (oy, o) in out.chunks_exact_mut(ow).enumerate() {
+            copy_clamped::<FMA>(o, &flat[oy * plan.qw..][..ow], a.clamp);
+        }
+    }
+}
+
+/// [`chw`] with the output as a 1x1 conv's integer [`Pairs`] (`a.clamp` the scaled bounds):
+/// two channels' flat outputs, then each output row of both as one `i32` a pixel, 4 pixels a
+/// step on x86-64 (`vectors`; the lane form otherwise and in tests).
+#[inline(always)]
+fn chw_pairs<const FMA: bool>(
+    a: &Args,
+    layout: Pairs,
+    y: &mut [i32],
+    scratch: &mut (Vec<f32>, Vec<f32>),
+    vectors: bool,
+) {
+    let plan = ChwPlan::new(a.g);
+    let (phases, flats) = plan.scratch(scratch, 2);
+    let (c, [oh, ow]) = (a.g.channels, a.g.output_hw);
+    let (lo, hi) = a.clamp.expect("integer pairs come from a clamped conv");
+    assert!(y.len() == layout.ints() && layout.padded >= oh * ow);
+    let (rows, flag) = y.split_at_mut(layout.ints() - 4);
+    let mut seen = 0i32;
+    for (pair, row) in rows.chunks_exact_mut(layout.padded).enumerate() {
+        let ch = 2 * pair;
+        if ch >= c {
+            // the padding pair
+            row.fill(0);
+            continue;
+        }
+        let (even, odd) = flats.split_at_mut(plan.n);
+        plan.channel::<FMA>(a, ch, phases, even);
+        let odd = if ch + 1 < c {
+            plan.channel::<FMA>(a, ch + 1, phases, odd);
+            Some(&*odd)
+        } else {
+            None
+        };
+        let (plane, past) = row.split_at_mut(oh * ow);
+        for (oy, dst) in plane.chunks_exact_mut(ow).enumerate() {
+            let at = oy * plan.qw;
+            let (e, o) = (&even[at..][..ow], odd.map(|o| &o[at..][..ow]));
+            seen |= pair_row(e, o, lo, hi, dst, vectors);
+        }
+        past.fill(0);
+    }
+    flag.fill(seen);
+}
+
+/// One output row of two channels (`odd` `None`: zeros) into `dst`, a pixel's pair an `i32`:
+/// each value clamped to `[lo, hi]` as [`clamp`] does (a NaN stays NaN) and rounded to
+/// nearest, ties to even, as SSE's `cvtps2dq` does (a NaN becomes `i32::MIN`); the even
+/// channel's integer in the low 16 bits, the odd one's shifted in above. Returns every
+/// integer ORed together: its sign bit says a NaN was seen.
+#[inline(always)]
+fn pair_row(
+    even: &[f32],
+    odd: Option<&[f32]>,
+    lo: f32,
+    hi: f32,
+    dst: &mut [i32],
+    vectors: bool,
+) -> i32 {
+    #[cfg(target_arch = "x86_64")]
+    if vectors && dst.len() >= 4 {
+        return pair_row_sse(even, odd, lo, hi, dst);
+    }
+    let _ = vectors;
+    let level = |v: f32| {
+        let x = if v < lo { lo } else { v };
+        let x = if x > hi { hi } else { x };
+        if x.is_nan() {
+            i32::MIN
+        } else {
+            x.round_ties_even() as i32
+        }
+    };
+    let mut seen = 0;
+    for (i, d) in dst.iter_mut().enumerate() {
+        let (e, o) = (level(even[i]), odd.map_or(0, |o| level(o[i])));
+        seen |= e | o;
+        *d = e | ((o as u32) << 16) as i32;
+    }
+    seen
+}
+
+/// [`pair_row`] 4 pixels a step for rows of at least 4, the last step on the row's last 4
+/// (overlapping the one before when the width is not a multiple of 4): `maxps(lo, v)`,
+/// `minps(hi, x)`, `cvtps2dq`, the odd channel's shifted by 16 and ORed in.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn pair_row_sse(even: &[f32], odd: Option<&[f32]>, lo: f32, hi: f32, dst: &mut [i32]) -> i32 {
+    use core::arch::x86_64::*;
+    let n = dst.len();
+    assert!(n >= 4 && even.len() >= n && odd.is_none_or(|o| o.len() >= n));
+    // SAFETY: SSE2 is baseline on x86-64; every load and store takes 4 values from an index
+    // `<= n - 4`, inside `even`, `odd` and `dst` (checked above).
+    unsafe {
+        let (vlo, vhi) = (_mm_set1_ps(lo), _mm_set1_ps(hi));
+        let level =
+            |p: *const f32| _mm_cvtps_epi32(_mm_min_ps(vhi, _mm_max_ps(vlo, _mm_loadu_ps(p))));
+        let mut seen = _mm_setzero_si128();
+        let mut step = |i: usize| {
+            let e = level(even.as_ptr().add(i));
+            let o = odd.map_or(_mm_setzero_si128(), |o| level(o.as_ptr().add(i)));
+            seen = _mm_or_si128(seen, _mm_or_si128(e, o));
+            _mm_storeu_si128(
+                dst.as_mut_ptr().add(i).cast(),
+                _mm_or_si128(e, _mm_slli_epi32::<16>(o)),
+            );
+        };
+        let mut i = 0;
+        while i + 4 < n {
+            step(i);
+            i += 4;
+        }
+        step(n - 4);
+        let mut lanes = [0i32; 4];
+        _mm_storeu_si128(lanes.as_mut_ptr().cast(), seen);
+        lanes[0] | lanes[1] | lanes[2] | lanes[3]
+    }
+}
+
+/// The CHW kernel's plan for one geometry: the padded input plane split into its `stride x
+/// stride` phases (row and column parity for stride 2), so that every tap of every output
+/// reads its phase plane at one fixed offset from the output's flat index.
+struct ChwPlan<'g> {
+    g: &'g Geometry,
+    /// Columns of a phase plane: output row `oy` is at `oy * qw` of the flat output.
+    qw: usize,
+    phase_len: usize,
+    /// Flat outputs: the last row ends at its last valid column.
+    n: usize,
+    offsets: [usize; 9],
+}
+
+impl<'g> ChwPlan<'g> {
+    fn new(g: &'g Geometry) -> ChwPlan<'g> {
+        let s = g.stride;
+        let [ph, pw] = g.padded();
+        let (qh, qw) = (ph.div_ceil(s), pw.div_ceil(s));
+        let phase_len = qh * qw;
+        let [oh, ow] = g.output_hw;
+        ChwPlan {
+            g,
+            qw,
+            phase_len,
+            n: (oh - 1) * qw + ow,
+            offsets: core::array::from_fn(|tap| {
+                let (ky, kx) = (tap / 3, tap % 3);
+                ((ky % s) * s + kx % s) * phase_len + (ky / s) * qw + kx / s
+            }),
+        }
+    }
+
+    /// The zeroed phase planes and `flats` flat output planes (every element of those is
+    /// written before it is read: sized, not zeroed).
+    fn scratch<'s>(
+        &self,
+        scratch: &'s mut (Vec<f32>, Vec<f32>),
+        flats: usize,
+    ) -> (&'s mut [f32], &'s mut [f32]) {
+        let s = self.g.stride;
+        let phases = zeroed(&mut scratch.0, s * s * self.phase_len);
+        let len = flats * self.n;
+        scratch.1.resize(scratch.1.len().max(len), 0.0);
+        (phases, &mut scratch.1[..len])
+    }
+
+    /// Channel `ch`'s input into its phase planes, then its flat output (`self.n` values,
+    /// unclamped): 9 multiply-adds an output from the bias, one flat loop vectorised across
+    /// the plane whatever its width (6 to 96 here); the columns past the output width are
+    /// computed and dropped by the caller.
+    #[inline(always)]
+    fn channel<const FMA: bool>(&self, a: &Args, ch: usize, phases: &mut [f32], flat: &mut [f32]) {
+        let g = self.g;
+        let (s, qw, phase_len, n) = (g.stride, self.qw, self.phase_len, self.n);
+        let [h, w] = g.input_hw;
+        let [pt, pl] = g.pad_before;
         let src = &a.x[ch * h * w..][..h * w];
         for r in 0..h {
             let pr = r + pt;
@@ -262,18 +532,15 @@ fn chw<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f3
         }
         // the padding is never written, so it stays zero for the next channel
         let k: [f32; 9] = a.kernel[ch * 9..][..9].try_into().unwrap();
-        let taps: [&[f32]; 9] = core::array::from_fn(|t| &phases[offsets[t]..][..n]);
+        let taps: [&[f32]; 9] = core::array::from_fn(|t| &phases[self.offsets[t]..][..n]);
         let b = a.bias[ch];
+        let flat = &mut flat[..n];
         for i in 0..n {
             let mut acc = b;
             for t in 0..9 {
                 acc = madd::<FMA>(k[t], taps[t][i], acc);
             }
             flat[i] = acc;
-        }
-        let out = &mut y[ch * oh * ow..][..oh * ow];
-        for (oy, o) in out.chunks_exact_mut(ow).enumerate() {
-            copy_clamped::<FMA>(o, &flat[oy * qw..][..ow], a.clamp);
         }
     }
 }
@@ -503,16 +770,25 @@ impl Op for Depthwise3x3 {
     }
 
     fn info(&self) -> TractResult<Vec<String>> {
-        Ok(vec![format!(
-            "{:?} c={} {:?}->{:?} stride {} pad {:?} clamp {:?}",
-            self.geometry.layout,
-            self.geometry.channels,
-            self.geometry.input_hw,
-            self.geometry.output_hw,
-            self.geometry.stride,
-            self.geometry.pad_before,
-            self.clamp
-        )])
+        Ok(vec![
+            format!(
+                "{:?} c={} {:?}->{:?} stride {} pad {:?} clamp {:?}",
+                self.geometry.layout,
+                self.geometry.channels,
+                self.geometry.input_hw,
+                self.geometry.output_hw,
+                self.geometry.stride,
+                self.geometry.pad_before,
+                self.clamp
+            ),
+            match &self.pairs {
+                Some(p) => format!(
+                    "output as integer pairs, the clamp's top {} levels",
+                    p.x_levels
+                ),
+                None => "output f32".into(),
+            },
+        ])
     }
 
     fn validation(&self) -> Validation {
@@ -526,6 +802,18 @@ impl EvalOp for Depthwise3x3 {
     op_out_of_plan!();
 
     fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+        if let Some(p) = &self.pairs {
+            let x = args_1!(inputs);
+            self.output_shape(x.shape())?;
+            // SAFETY: `run_pairs` writes every element before anything reads the tensor.
+            let mut y =
+                unsafe { Tensor::uninitialized_aligned::<i32>(&[p.layout.ints()], Pairs::ALIGN)? };
+            self.run_pairs(
+                x.try_as_plain_ram()?.as_slice::<f32>()?,
+                y.try_as_plain_ram_mut()?.as_slice_mut::<i32>()?,
+            )?;
+            return Ok(tvec!(y.into_tvalue()));
+        }
         super::eval_f32(
             inputs,
             |shape| self.output_shape(shape),
@@ -555,8 +843,12 @@ impl Depthwise3x3 {
 
 impl TypedOp for Depthwise3x3 {
     fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
-        super::f32_output_fact(inputs, "RefsenseDepthwise3x3", |shape| {
+        let facts = super::f32_output_fact(inputs, "RefsenseDepthwise3x3", |shape| {
             self.output_shape(shape)
+        })?;
+        Ok(match &self.pairs {
+            Some(p) => tvec!(i32::fact([p.layout.ints()])),
+            None => facts,
         })
     }
 
@@ -681,6 +973,108 @@ mod tests {
             }
         }
         assert!(cases > 300, "{cases} cases");
+    }
+
+    /// The integer pairs of every CHW geometry as above (channel counts odd and even, widths
+    /// under 4 and not multiples of 4): the SSE rows are the lane form's bit for bit, and each
+    /// integer is the direct conv's value scaled, clamped and rounded, within one level (the
+    /// kernel is scaled before the sums, so their rounding differs).
+    #[test]
+    fn integer_pairs_are_the_scaled_clamped_conv() {
+        let mut cases = 0;
+        for stride in [1, 2] {
+            for (h, w) in [(1, 1), (2, 3), (5, 7), (6, 6), (9, 4), (16, 11), (3, 16)] {
+                for pad in [[0, 0], [1, 1], [2, 1]] {
+                    for c in [1, 2, 3, 5, 8] {
+                        let out = |n: usize, p: usize| (n + p).div_ceil(stride);
+                        let g = Geometry {
+                            layout: Layout::Chw,
+                            channels: c,
+                            input_hw: [h, w],
+                            output_hw: [out(h, pad[0]), out(w, pad[1])],
+                            stride,
+                            pad_before: pad,
+                        };
+                        if g.check().is_err() {
+                            continue;
+                        }
+                        let (x, k, b) =
+                            (values(c * h * w, 0.3), values(9 * c, 7.0), values(c, 11.0));
+                        let (lo, hi, levels) = (0.25, 1.5, 4000);
+                        let want = naive(&g, &x, &k, &b, Some((lo, hi)));
+                        let dw = Depthwise3x3::new(g, k, b, Some((lo, hi)))
+                            .unwrap()
+                            .writing_pairs(levels)
+                            .unwrap();
+                        let p = dw.pairs.as_ref().unwrap();
+                        let args = Args {
+                            g: &g,
+                            x: &x,
+                            kernel: &p.kernel,
+                            bias: &p.bias,
+                            clamp: Some((p.lo, p.hi)),
+                        };
+                        let mut scratch = (vec![7.0; 3], vec![-1.0; 5]);
+                        let mut lanes = vec![-1; p.layout.ints()];
+                        chw_pairs::<false>(&args, p.layout, &mut lanes, &mut scratch, false);
+                        let mut sse = vec![-1; p.layout.ints()];
+                        chw_pairs::<false>(&args, p.layout, &mut sse, &mut scratch, true);
+                        assert_eq!(sse, lanes, "{g:?}");
+                        let [oh, ow] = g.output_hw;
+                        let pixels = oh * ow;
+                        for (pair, row) in lanes.chunks(p.layout.padded).enumerate() {
+                            if pair == p.layout.rows {
+                                assert!(row.iter().all(|&f| f >= 0), "{g:?}: the NaN flag {row:?}");
+                                continue;
+                            }
+                            for (px, &v) in row.iter().enumerate() {
+                                for (half, level) in [(0, v as i16), (1, (v >> 16) as i16)] {
+                                    let ch = 2 * pair + half;
+                                    let scaled = match (ch < c, px < pixels) {
+                                        (true, true) => want[ch * pixels + px] * levels as f32 / hi,
+                                        _ => 0.0,
+                                    };
+                                    assert!(
+                                        (f32::from(level) - scaled).abs() <= 1.0,
+                                        "{g:?}: channel {ch} pixel {px}: {level} vs {scaled}"
+                                    );
+                                }
+                            }
+                        }
+                        cases += 1;
+                    }
+                }
+            }
+        }
+        assert!(cases > 150, "{cases} cases");
+    }
+
+    /// A NaN anywhere in the input sets the flag's sign bit; infinities are clamped.
+    #[test]
+    fn a_nan_input_sets_the_pairs_flag() {
+        let g = Geometry {
+            layout: Layout::Chw,
+            channels: 3,
+            input_hw: [6, 6],
+            output_hw: [6, 6],
+            stride: 1,
+            pad_before: [1, 1],
+        };
+        let dw = Depthwise3x3::new(g, values(27, 1.0), values(3, 2.0), Some((0.0, 6.0)))
+            .unwrap()
+            .writing_pairs(1000)
+            .unwrap();
+        let len = dw.pairs.as_ref().unwrap().layout.ints();
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            for at in [0, 17, 35, 36, 107] {
+                let mut x = values(108, 0.5);
+                x[at] = bad;
+                let mut y = vec![0; len];
+                dw.run_pairs(&x, &mut y).unwrap();
+                let flagged = y[len - 4..].iter().all(|&f| f < 0);
+                assert_eq!(flagged, bad.is_nan(), "{bad} at {at}");
+            }
+        }
     }
 
     fn assert_close(got: &[f32], want: &[f32], what: &str) {

@@ -15,6 +15,9 @@
 //! - a head read only at a few cells (MoveNet's regression and offset heads: a 3x3
 //!   depthwise conv and two 1x1 convs over 48x48 cells, read by a `GatherNd` at 1 and 17)
 //!   is computed at those cells only ([`head::GatheredHead`]);
+//! - a clamped depthwise conv whose only consumer is one of those 1x1 convs writes that conv's
+//!   16-bit input itself ([`pointwise::Pairs`]), scaled by the clamp's bound: no f32 plane,
+//!   no search for its largest value, no conversion pass between them;
 //! - a binary op's constant operand whose values are all equal becomes a one-element constant,
 //!   so tract runs it as a by-scalar op: MoveNet's input scaling `x * [1/127.5; 3]` went
 //!   through tract's generic broadcasting path at 1 ms a frame.
@@ -37,6 +40,7 @@ mod depthwise_pass;
 mod graph;
 mod head_pass;
 mod op;
+mod pairs_pass;
 mod pointwise_pass;
 mod resize_pass;
 mod uniform_consts;
@@ -47,6 +51,8 @@ use conv_pass::replace_convs;
 use depthwise_pass::{depthwise_convs, replace_depthwise};
 use head_pass::replace_heads;
 use op::{eval_f32, f32_output_fact};
+pub use pairs_pass::PAIRS_ENV;
+use pairs_pass::fuse_pairs;
 use pointwise_pass::replace_pointwise;
 use resize_pass::replace_resizes;
 use uniform_consts::scalarise_uniform_consts;
@@ -79,6 +85,8 @@ pub struct Replaced {
     pub convs: usize,
     /// heads computed only at the cells a `GatherNd` reads
     pub heads: usize,
+    /// depthwise convs writing their 1x1 conv's integer input
+    pub pairs: usize,
 }
 
 impl std::fmt::Display for Replaced {
@@ -86,14 +94,16 @@ impl std::fmt::Display for Replaced {
         write!(
             f,
             "{} depthwise convs ({} with their clamp), {} 1x1 convs, {} 3x3 convs as patches, \
-             {} resizes, {} uniform constants, {} heads at their gathered cells",
+             {} resizes, {} uniform constants, {} heads at their gathered cells, {} depthwise \
+             convs writing their 1x1 conv's integers",
             self.depthwise,
             self.clamps,
             self.pointwise,
             self.convs,
             self.resizes,
             self.uniform_consts,
-            self.heads
+            self.heads,
+            self.pairs
         )
     }
 }
@@ -118,6 +128,7 @@ pub fn optimize(mut model: TypedModel, kernels: Kernels) -> TractResult<(TypedMo
     }
     model.optimize()?;
     replaced.depthwise = replace_depthwise(&mut model, &convs, &mut replaced.clamps)?;
+    replaced.pairs = fuse_pairs(&mut model)?;
     replaced.resizes = replace_resizes(&mut model)?;
     Ok((model.into_compact()?, replaced))
 }

@@ -22,6 +22,9 @@
 //! A non-finite input makes the whole output NaN (as a NaN would spread through tract's f32
 //! sums); an all-zero input gives the bias.
 //!
+//! Or the input comes as those integers already ([`Pairs`]), written by the clamped depthwise
+//! conv before it ([`super::pairs_pass`]): its step is then the clamp's bound `/ x_levels`.
+//!
 //! Layout: the input's channels are taken in pairs and interleaved per pixel (`[pair][pixel]
 //! [2]`, the pixels padded to whole blocks of 12, an odd last channel paired with zeros, and
 //! the pairs to an even number), so one `pmaddwd` of a pixel vector and a broadcast weight pair
@@ -71,9 +74,51 @@ pub struct Pointwise {
     pub batch_axis: bool,
     /// The output is `[1, h, w, out_channels]`.
     pub channels_last: bool,
+    /// The input comes as integers already ([`Pairs`], written by the op before: a clamped
+    /// depthwise conv), scaled by this bound, not by its largest magnitude.
+    pub pairs_input: Option<PairsInput>,
 }
 
 impl Eq for Pointwise {}
+
+/// What a 1x1 conv whose input is [`Pairs`] must know of it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairsInput {
+    /// The magnitude that became `x_levels`: every input value is in `[0, bound]`.
+    pub bound: f32,
+    /// The shape of the f32 input the pairs stand for (`[k, h, w]` or `[1, k, h, w]`).
+    pub shape: TVec<usize>,
+}
+
+/// The layout of a 1x1 conv's input as integers, for an op that writes them directly (a
+/// clamped depthwise conv: [`super::depthwise::Depthwise3x3::writing_pairs`]), so the conv
+/// skips finding the input's largest magnitude and converting it: `rows` channel pairs of
+/// `padded` pixels, each pixel's pair one `i32` (the even channel in the low 16 bits, the odd
+/// one in the high), the pixels past the plane and the padding rows zero; then 4 `i32`s whose
+/// sign bit is set if any value was NaN (the conv's output is then NaN, as from an f32
+/// input). Values are in `[0, x_levels]`: only inputs that are never negative come this way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Pairs {
+    pub rows: usize,
+    pub padded: usize,
+}
+
+impl Pairs {
+    pub fn new(channels: usize, pixels: usize) -> Pairs {
+        Pairs {
+            rows: pair_rows(channels),
+            padded: pixels.div_ceil(PX) * PX,
+        }
+    }
+
+    /// `i32`s in the tensor, the NaN flag included.
+    pub fn ints(&self) -> usize {
+        self.rows * self.padded + 4
+    }
+
+    /// The tensor's alignment in bytes: the sum loop's aligned loads.
+    pub const ALIGN: usize = 16;
+}
 
 /// One channel pair's weights for a block's output channels: per channel, the pair's two
 /// weights as one `i32` (the even channel's in the low 16 bits); aligned, as SSE's memory
@@ -174,7 +219,23 @@ impl Pointwise {
             input_channels_last: false,
             batch_axis: false,
             channels_last: false,
+            pairs_input: None,
         })
+    }
+
+    /// The same op taking its input as [`Pairs`] of values in `[0, bound]` that stand for an
+    /// f32 input of `shape`.
+    pub fn reading_pairs(mut self, bound: f32, shape: &[usize]) -> TractResult<Pointwise> {
+        ensure!(
+            bound > 0.0 && bound.is_finite() && !self.input_channels_last,
+            "integer pairs bounded by {bound} for {self:?}"
+        );
+        self.output_shape(shape)?;
+        self.pairs_input = Some(PairsInput {
+            bound,
+            shape: shape.into(),
+        });
+        Ok(self)
     }
 
     /// The same op with its input `[h, w, in_channels]` (`input_channels_last`), its output
@@ -235,30 +296,106 @@ impl Pointwise {
         };
         SCRATCH.with_borrow_mut(|scratch| {
             let xi = Interleaved::fill(scratch, x, [k, pixels], inv, self.input_channels_last);
-            let rows = pair_rows(k);
-            let out = Out {
-                o,
-                pixels,
-                residual,
-                clamp: self.clamp,
-                channels_last: self.channels_last,
-                vectors,
-            };
-            for block in 0..o.div_ceil(OC) {
-                let w = &self.packed[block * rows..(block + 1) * rows];
-                let ch = Channels {
-                    block,
-                    scale: std::array::from_fn(|j| {
-                        Splat([x_step * self.w_step[block * OC + j]; 4])
-                    }),
-                    bias: std::array::from_fn(|j| Splat([self.bias[block * OC + j]; 4])),
-                };
-                for p in (0..pixels).step_by(PX) {
-                    out.block(&xi, w, &ch, p, y);
-                }
-            }
+            self.blocks(&xi, x_step, residual, y, vectors);
         });
         Ok(())
+    }
+
+    /// [`Pointwise::run`] of an input given as [`Pairs`] (`pairs_input`), `pixels` of them.
+    pub fn run_pairs(
+        &self,
+        pairs: &[i32],
+        pixels: usize,
+        residual: Option<&[f32]>,
+        y: &mut [f32],
+    ) -> TractResult<()> {
+        self.run_pairs_in(pairs, pixels, residual, y, true)
+    }
+
+    fn run_pairs_in(
+        &self,
+        pairs: &[i32],
+        pixels: usize,
+        residual: Option<&[f32]>,
+        y: &mut [f32],
+        vectors: bool,
+    ) -> TractResult<()> {
+        let bound = self
+            .pairs_input
+            .as_ref()
+            .context("a 1x1 conv of f32 input given integer pairs")?
+            .bound;
+        let layout = Pairs::new(self.in_channels, pixels);
+        ensure!(
+            pairs.len() == layout.ints(),
+            "integer pairs of {} values for {} channels x {pixels} pixels, want {}",
+            pairs.len(),
+            self.in_channels,
+            layout.ints()
+        );
+        ensure!(
+            pairs.as_ptr().cast::<Pair16>().is_aligned(),
+            "integer pairs not {}-byte aligned",
+            Pairs::ALIGN
+        );
+        ensure!(
+            y.len() == self.out_channels * pixels,
+            "output of {} values",
+            y.len()
+        );
+        ensure!(
+            residual.is_some() == self.residual && residual.is_none_or(|r| r.len() == y.len()),
+            "residual input"
+        );
+        let (data, flag) = pairs.split_at(pairs.len() - 4);
+        if flag.iter().any(|&f| f < 0) {
+            y.fill(f32::NAN);
+            return Ok(());
+        }
+        // SAFETY: `data` is aligned for `Pair16` (checked above) and holds a whole number of
+        // them (`rows * padded`, `padded` a multiple of 12); `Pair16` is 8 `i16`s, as
+        // plain as the 4 `i32`s it is read from.
+        let data =
+            unsafe { std::slice::from_raw_parts(data.as_ptr().cast::<Pair16>(), data.len() / 4) };
+        let xi = Interleaved {
+            data,
+            stride: layout.padded / 4,
+        };
+        self.blocks(&xi, bound / self.x_levels as f32, residual, y, vectors);
+        Ok(())
+    }
+
+    /// The sums of every block, scaled by `x_step`, written out.
+    fn blocks(
+        &self,
+        xi: &Interleaved,
+        x_step: f32,
+        residual: Option<&[f32]>,
+        y: &mut [f32],
+        vectors: bool,
+    ) {
+        let o = self.out_channels;
+        let pixels = y.len() / o;
+        let rows = pair_rows(self.in_channels);
+        let out = Out {
+            o,
+            pixels,
+            residual,
+            clamp: self.clamp,
+            channels_last: self.channels_last,
+            vectors,
+        };
+        for block in 0..o.div_ceil(OC) {
+            let w = &self.packed[block * rows..(block + 1) * rows];
+            let ch = Channels {
+                block,
+                scale: std::array::from_fn(|j| Splat([x_step * self.w_step[block * OC + j]; 4])),
+                bias: std::array::from_fn(|j| Splat([self.bias[block * OC + j]; 4])),
+            };
+            for p in (0..pixels).step_by(PX) {
+                out.block(xi, w, &ch, p, y);
+            }
+        }
     }
 
     /// The output's shape for an input of `shape`; an error for an input it does not take.
@@ -797,24 +934,30 @@ impl Op for Pointwise {
     }
 
     fn info(&self) -> TractResult<Vec<String>> {
-        Ok(vec![format!(
-            "{} -> {} channels{}{}, int16 (input to {} levels), residual {}, clamp {:?}",
-            self.in_channels,
-            self.out_channels,
-            if self.input_channels_last {
-                " (input channels last)"
-            } else {
-                ""
+        Ok(vec![
+            format!(
+                "{} -> {} channels{}{}, int16 (input to {} levels), residual {}, clamp {:?}",
+                self.in_channels,
+                self.out_channels,
+                if self.input_channels_last {
+                    " (input channels last)"
+                } else {
+                    ""
+                },
+                if self.channels_last {
+                    " (output channels last)"
+                } else {
+                    ""
+                },
+                self.x_levels,
+                self.residual,
+                self.clamp
+            ),
+            match &self.pairs_input {
+                Some(p) => format!("input as integer pairs of values in [0, {}]", p.bound),
+                None => "input f32, scaled by its largest magnitude".into(),
             },
-            if self.channels_last {
-                " (output channels last)"
-            } else {
-                ""
-            },
-            self.x_levels,
-            self.residual,
-            self.clamp
-        )])
+        ])
     }
 
     fn validation(&self) -> Validation {
@@ -835,7 +978,7 @@ impl EvalOp for Pointwise {
             inputs.len()
         );
         let x = &inputs[0];
-        let shape = self.output_shape(x.shape())?;
+        let shape = self.output_shape(self.input_shape(x.shape()))?;
         // SAFETY: `run` writes every element before anything reads the tensor.
         let mut y = unsafe { Tensor::uninitialized::<f32>(&shape)? };
         let residual = match inputs.get(1) {
@@ -849,12 +992,44 @@ impl EvalOp for Pointwise {
             }
             None => None,
         };
-        self.run(
-            x.try_as_plain_ram()?.as_slice::<f32>()?,
-            residual,
-            y.try_as_plain_ram_mut()?.as_slice_mut::<f32>()?,
-        )?;
+        let mut out = y.try_as_plain_ram_mut()?;
+        let out = out.as_slice_mut::<f32>()?;
+        let x = x.try_as_plain_ram()?;
+        if self.pairs_input.is_some() {
+            let pixels = out.len() / self.out_channels;
+            self.run_pairs(x.as_slice::<i32>()?, pixels, residual, out)?
+        } else {
+            self.run(x.as_slice::<f32>()?, residual, out)?
+        }
         Ok(tvec!(y.into_tvalue()))
+    }
+}
+
+impl Pointwise {
+    /// The shape of the f32 input an input of `shape` stands for: itself, or for
+    /// [`Pairs`], the shape they were built for.
+    fn input_shape<'s>(&'s self, shape: &'s [usize]) -> &'s [usize] {
+        self.pairs_input.as_ref().map_or(shape, |p| &p.shape)
+    }
+
+    /// The datum type and shape input 0 must have.
+    fn input_fact_ok(&self, fact: &TypedFact) -> TractResult<()> {
+        let Some(p) = &self.pairs_input else {
+            ensure!(
+                fact.datum_type == f32::datum_type(),
+                "RefsensePointwise takes f32 input, got {fact:?}"
+            );
+            return Ok(());
+        };
+        let [.., h, w] = p.shape[..] else {
+            bail!("RefsensePointwise pairs of {:?}", p.shape)
+        };
+        let want = Pairs::new(self.in_channels, h * w).ints();
+        ensure!(
+            fact.datum_type == i32::datum_type() && fact.shape.as_concrete() == Some(&[want]),
+            "RefsensePointwise takes {want} integer pairs (i32), got {fact:?}"
+        );
+        Ok(())
     }
 }
 
@@ -862,14 +1037,19 @@ impl TypedOp for Pointwise {
     fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
         ensure!(
             inputs.len() == 1 + usize::from(self.residual)
-                && inputs.iter().all(|f| f.datum_type == f32::datum_type()),
-            "RefsensePointwise takes f32 inputs, got {inputs:?}"
+                && inputs[1..]
+                    .iter()
+                    .all(|f| f.datum_type == f32::datum_type()),
+            "RefsensePointwise takes an f32 residual, got {inputs:?}"
         );
+        self.input_fact_ok(inputs[0])?;
         let shape = inputs[0]
             .shape
             .as_concrete()
             .context("RefsensePointwise needs a concrete input shape")?;
-        Ok(tvec!(f32::fact(self.output_shape(shape)?)))
+        Ok(tvec!(f32::fact(
+            self.output_shape(self.input_shape(shape))?
+        )))
     }
 
     as_op!();
