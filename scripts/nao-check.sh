@@ -11,7 +11,8 @@
 #
 #   scripts/nao-check.sh [--glibc-only] [--cost]
 # Environment: NAO_TARGET_DIR (as nao-build.sh), NAO_GLIBC_MAX (default 2.27: fail above it),
-# NAO_QEMU_CPU (default Westmere,+movbe,+rdrand).
+# NAO_QEMU_CPU (default Westmere,+movbe,+rdrand), NAO_COST_VARIANTS (with --cost: settings counted
+# side by side too, e.g. "REFSENSE_PAIRS=off").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 

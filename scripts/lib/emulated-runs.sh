@@ -148,4 +148,12 @@ tf = (t3 - t1) / 2
 print(f"  the same with tract's kernels for the 1x1 convs (REFSENSE_POINTWISE=tract): 1 image {t1:,} / "
       f"3 images {t3:,} -> {tf:,.0f} per gesture frame; refsense's 1x1 convs take {gf / tf:.3f} of that")
 PY
+  # NAO_COST_VARIANTS: more settings to count the same way, side by side (space-separated
+  # VAR=value, e.g. "REFSENSE_PAIRS=off")
+  local v v1 v3
+  for v in ${NAO_COST_VARIANTS:-}; do
+    v1=$(export "$v"; count_insns "${PO[@]}" "$LB")
+    v3=$(export "$v"; count_insns "${PO[@]}" "$LB" "$LB" "$LB")
+    echo "  the same with $v: 1 image $v1 / 3 images $v3 -> $(( (v3 - v1) / 2 )) per gesture frame"
+  done
 }
