@@ -3,6 +3,11 @@
 # iceoryx2 instead of spending 15-20 minutes on them. The final artefacts (the service
 # binaries the multi-process tests start) stay in the checkout's own `target/`, so another
 # clone's build is never what this checkout tests.
+# Caveat: the workspace's own crates of two checkouts share their artefacts here too, and cargo
+# judges them fresh by file times, so a checkout whose sources are older than the other's last
+# build can get that build (seen 2026-12-21: a worktree of an older commit built a bench, then
+# the main checkout's `cargo bench` reused it). A fresh clone (CI) is always newer; for builds
+# of two commits side by side, give one its own CARGO_BUILD_BUILD_DIR.
 export CARGO_BUILD_BUILD_DIR="${CARGO_BUILD_BUILD_DIR:-$HOME/.cache/refsense-target}"
 export CARGO_TERM_COLOR="${CARGO_TERM_COLOR:-never}"
 # The one feature set of every script's build, lint and test (demo.sh, test.sh, soak.sh,
