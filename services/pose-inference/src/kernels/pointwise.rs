@@ -272,18 +272,14 @@ impl Pointwise {
         y: &mut [f32],
         vectors: bool,
     ) -> TractResult<()> {
-        let (k, o) = (self.in_channels, self.out_channels);
+        let k = self.in_channels;
         ensure!(
             x.len().is_multiple_of(k) && !x.is_empty(),
             "input of {} values for {k} channels",
             x.len()
         );
         let pixels = x.len() / k;
-        ensure!(y.len() == o * pixels, "output of {} values", y.len());
-        ensure!(
-            residual.is_some() == self.residual && residual.is_none_or(|r| r.len() == y.len()),
-            "residual input"
-        );
+        self.check_output(pixels, residual, y)?;
         let Some(m) = max_magnitude(x) else {
             y.fill(f32::NAN);
             return Ok(());
@@ -309,17 +305,6 @@ impl Pointwise {
         residual: Option<&[f32]>,
         y: &mut [f32],
     ) -> TractResult<()> {
-        self.run_pairs_in(pairs, pixels, residual, y, true)
-    }
-
-    fn run_pairs_in(
-        &self,
-        pairs: &[i32],
-        pixels: usize,
-        residual: Option<&[f32]>,
-        y: &mut [f32],
-        vectors: bool,
-    ) -> TractResult<()> {
         let bound = self
             .pairs_input
             .as_ref()
@@ -338,15 +323,7 @@ impl Pointwise {
             "integer pairs not {}-byte aligned",
             Pairs::ALIGN
         );
-        ensure!(
-            y.len() == self.out_channels * pixels,
-            "output of {} values",
-            y.len()
-        );
-        ensure!(
-            residual.is_some() == self.residual && residual.is_none_or(|r| r.len() == y.len()),
-            "residual input"
-        );
+        self.check_output(pixels, residual, y)?;
         let (data, flag) = pairs.split_at(pairs.len() - 4);
         if flag.iter().any(|&f| f < 0) {
             y.fill(f32::NAN);
@@ -361,7 +338,22 @@ impl Pointwise {
             data,
             stride: layout.padded / 4,
         };
-        self.blocks(&xi, bound / self.x_levels as f32, residual, y, vectors);
+        self.blocks(&xi, bound / self.x_levels as f32, residual, y, true);
+        Ok(())
+    }
+
+    /// Whether `y` (and `residual`, which the op must have if and only if it has one) hold
+    /// the output of `pixels` pixels.
+    fn check_output(&self, pixels: usize, residual: Option<&[f32]>, y: &[f32]) -> TractResult<()> {
+        ensure!(
+            y.len() == self.out_channels * pixels,
+            "output of {} values",
+            y.len()
+        );
+        ensure!(
+            residual.is_some() == self.residual && residual.is_none_or(|r| r.len() == y.len()),
+            "residual input"
+        );
         Ok(())
     }
 
