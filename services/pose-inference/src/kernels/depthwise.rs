@@ -532,7 +532,20 @@ impl<'g> ChwPlan<'g> {
         }
         // the padding is never written, so it stays zero for the next channel
         let k: [f32; 9] = a.kernel[ch * 9..][..9].try_into().unwrap();
-        let taps: [&[f32]; 9] = core::array::from_fn(|t| &phases[self.offsets[t]..][..n]);
+        // a plain array, not `array::from_fn`: that one is left out of line here, ~100
+        // instructions for each of the ~7,000 channels of a MoveNet frame
+        let tap = |t: usize| &phases[self.offsets[t]..][..n];
+        let taps = [
+            tap(0),
+            tap(1),
+            tap(2),
+            tap(3),
+            tap(4),
+            tap(5),
+            tap(6),
+            tap(7),
+            tap(8),
+        ];
         let b = a.bias[ch];
         let flat = &mut flat[..n];
         for i in 0..n {
