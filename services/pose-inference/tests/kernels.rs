@@ -65,6 +65,7 @@ const DEPTHWISE_AND_RESIZES: Replaced = Replaced {
     resizes: 3,
     pointwise: 0,
     convs: 0,
+    scaled_inputs: 0,
     heads: 2,
     pairs: 0,
 };
@@ -86,11 +87,13 @@ fn movenet_with_every_refsense_kernel_finds_tracts_keypoints_within_a_pixel() {
     // and the other one wins: then by a cell (4 px) or more, and the score is the other
     // cell's. Issue #15's bound: a mean error <= 1 px at 192x192.
     // 16 of the 17 clamped depthwise convs write their 1x1 projection's integers directly
-    // (the first, channels last, does not).
+    // (the first, channels last, does not), and so do the first conv's patches, from the
+    // image's integers (its cast and scaling in the conv's weights).
     let all = Replaced {
         pointwise: 45,
         convs: 1,
-        pairs: 16,
+        scaled_inputs: 1,
+        pairs: 17,
         ..DEPTHWISE_AND_RESIZES
     };
     let (mut sum, mut n, mut within) = (0.0f64, 0usize, 0usize);
@@ -204,6 +207,22 @@ fn conv_model(
     };
     let mut model = TypedModel::default();
     let x = model.add_source("x", f32::fact(&shape)).unwrap();
+    let y = wire_conv(&mut model, x, fmt, [c, o, group], padding, stride, relu6);
+    model.select_output_outlets(&y).unwrap();
+    let input = Tensor::from_shape(&shape, &values(shape.iter().product(), 0.5)).unwrap();
+    (model, input)
+}
+
+/// [`conv_model`]'s conv (and ReLU6) on `x`.
+fn wire_conv(
+    model: &mut TypedModel,
+    x: OutletId,
+    fmt: DataFormat,
+    [c, o, group]: [usize; 3],
+    padding: PaddingSpec,
+    stride: usize,
+    relu6: bool,
+) -> TVec<OutletId> {
     let k = model
         .add_const(
             "k",
@@ -233,12 +252,10 @@ fn conv_model(
         let lo = model.add_const("lo", tensor0(0f32)).unwrap();
         let hi = model.add_const("hi", tensor0(6f32)).unwrap();
         for (name, op, bound) in [("relu6.max", max(), lo), ("relu6.min", min(), hi)] {
-            y = wire_with_rank_broadcast(name, &mut model, op, &[y[0], bound]).unwrap();
+            y = wire_with_rank_broadcast(name, model, op, &[y[0], bound]).unwrap();
         }
     }
-    model.select_output_outlets(&y).unwrap();
-    let input = Tensor::from_shape(&shape, &values(shape.iter().product(), 0.5)).unwrap();
-    (model, input)
+    y
 }
 
 #[test]
@@ -315,6 +332,78 @@ fn three_by_three_convs_built_from_tracts_conv_op_give_tracts_answers() {
         assert_eq!(replaced.convs, 0, "{fmt:?} {shape:?}");
         assert!(d < 1e-4, "{fmt:?} {shape:?}: {d}");
     }
+}
+
+/// MoveNet's input: an `i32` image cast to f32 and scaled (`x * 0.00784302 - 1`), then the
+/// first conv; and other scalings, of f32 or integer inputs. The scaling and the cast go into
+/// the conv (its weights, its bias, the padding's value), and its patches write the 1x1
+/// conv's integers from the image's: the same answers as tract's, within the 16 bits.
+#[test]
+fn the_first_convs_input_scaling_goes_into_it_and_gives_tracts_answers() {
+    use tract_onnx::tract_core::ops::cast::cast;
+    use tract_onnx::tract_core::ops::math::{add, div, mul, sub};
+    type Wire = fn() -> tract_onnx::tract_core::ops::binary::TypedBinOp;
+    let movenet: &[(Wire, f32, bool)] = &[(mul, 0.00784302, false), (sub, 1.0, false)];
+    let others: &[(Wire, f32, bool)] = &[(div, 64.0, false), (sub, 2.0, true), (add, 0.5, false)];
+    let mut n = 0;
+    for (integer, chain) in [
+        (true, movenet),
+        (false, movenet),
+        (true, others),
+        (false, others),
+    ] {
+        for (c, o, [h, w], stride) in [(3, 32, [12, 12], 2), (3, 5, [7, 10], 1), (2, 4, [9, 6], 2)]
+        {
+            let what = format!(
+                "integer {integer}, {} ops, {c}->{o} {h}x{w} s{stride}",
+                chain.len()
+            );
+            let shape = [1, h, w, c];
+            let mut model = TypedModel::default();
+            let (mut x, input) = if integer {
+                let pixels: Vec<i32> = (0..h * w * c).map(|i| (i * 37 % 256) as i32).collect();
+                let x = model.add_source("x", i32::fact(shape)).unwrap();
+                let x = model
+                    .wire_node("cast", cast(f32::datum_type()), &[x])
+                    .unwrap()[0];
+                (x, Tensor::from_shape(&shape, &pixels).unwrap())
+            } else {
+                let x = model.add_source("x", f32::fact(shape)).unwrap();
+                (
+                    x,
+                    Tensor::from_shape(&shape, &values(h * w * c, 0.5)).unwrap(),
+                )
+            };
+            for (i, &(op, k, flipped)) in chain.iter().enumerate() {
+                let k = model.add_const(format!("k{i}"), tensor0(k)).unwrap();
+                let operands = if flipped { [k, x] } else { [x, k] };
+                let name = format!("scale{i}");
+                x = wire_with_rank_broadcast(name, &mut model, op(), &operands).unwrap()[0];
+            }
+            let padding = PaddingSpec::Explicit(tvec!(0, 0), tvec!(1, 1));
+            let y = wire_conv(
+                &mut model,
+                x,
+                DataFormat::NHWC,
+                [c, o, 1],
+                padding,
+                stride,
+                true,
+            );
+            model.select_output_outlets(&y).unwrap();
+            let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
+            assert_eq!(
+                (replaced.convs, replaced.scaled_inputs, replaced.pairs),
+                (1, 1, 1),
+                "{what}: {replaced:?}"
+            );
+            // the scaled inputs are up to 1-4 (integers: exact), weights up to 2.5
+            let tol = 1e-4 * (9 * c) as f32 * 10.0;
+            assert!(d <= tol, "{what}: max abs diff {d}, tolerance {tol}");
+            n += 1;
+        }
+    }
+    assert_eq!(n, 4 * 3);
 }
 
 /// A 1x1 conv as MoveNet's decluttered graph has it: tract's `EinSum` with `axes` (input

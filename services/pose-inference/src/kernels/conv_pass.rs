@@ -3,12 +3,21 @@
 //! that follows it, becomes [`Im2col3x3`] and a channels-last [`Pointwise`] of `9 c` input
 //! channels: the conv in the 1x1 conv's 16-bit integers. Done with the 1x1 convs, before
 //! tract's optimisation turns the conv into its own im2col and matrix product.
+//!
+//! The input's affine scaling before the conv (by-scalar `Mul`, `Add`, `Sub` and `Div`, each
+//! the only reader of the one before) and a `Cast` of an `i32` image to f32 before that go
+//! into the conv too: the weights take the scale, the bias the offset, and the patches take
+//! the input as it was, with the value the scaling maps to 0 in the padding. MoveNet's input
+//! (`x * 0.00784302 - 1` of an `i32` image) then goes into the conv's integers unconverted.
 
 use tract_onnx::prelude::*;
+use tract_onnx::tract_core::ops::binary::TypedBinOp;
+use tract_onnx::tract_core::ops::cast::Cast;
+use tract_onnx::tract_core::ops::math::{Add, Div, Mul, Sub};
 use tract_onnx::tract_core::ops::nn::DataFormat;
 
 use super::depthwise::{Geometry, Layout};
-use super::graph::conv3x3;
+use super::graph::{conv3x3, scalar_const};
 use super::im2col::Im2col3x3;
 use super::pointwise::Pointwise;
 use super::pointwise_pass::clamp_after;
@@ -61,11 +70,87 @@ fn conv_of(model: &TypedModel, node: &TypedNode) -> Option<Taken> {
     })
 }
 
-pub(super) fn replace_convs(model: &mut TypedModel) -> TractResult<usize> {
-    let mut n = 0;
+/// What a conv's input was before an affine scaling `a x + b` and a cast of an `i32` tensor.
+struct Scaled {
+    source: OutletId,
+    integer: bool,
+    a: f32,
+    b: f32,
+}
+
+/// The scaling and cast before `input` (a conv's), walked back from it; `a = 1, b = 0` and
+/// `input` itself when there are none. The ops walked past stay in the graph for any other
+/// reader (MoveNet has none, so they go).
+fn scaled_input(model: &TypedModel, input: OutletId) -> Scaled {
+    let (mut at, mut a, mut b) = (input, 1.0f32, 0.0f32);
+    // `input = a t + b`, `t` the output of the node at `at`
+    loop {
+        let node = model.node(at.node);
+        if let Some(cast) = node.op_as::<Cast>() {
+            let prev = node.inputs[0];
+            let from = model.outlet_fact(prev).map(|f| f.datum_type);
+            if cast.to == f32::datum_type() && from.ok() == Some(i32::datum_type()) {
+                return Scaled {
+                    source: prev,
+                    integer: true,
+                    a,
+                    b,
+                };
+            }
+            break;
+        }
+        let Some(bin) = node.op_as::<TypedBinOp>() else {
+            break;
+        };
+        if node.inputs.len() != 2 {
+            break;
+        }
+        let (k, slot) = match (
+            scalar_const(model, node.inputs[0]),
+            scalar_const(model, node.inputs[1]),
+        ) {
+            (None, Some(k)) => (k, 0),
+            (Some(k), None) => (k, 1),
+            _ => break,
+        };
+        let prev = node.inputs[slot];
+        let f32_in = model
+            .outlet_fact(prev)
+            .is_ok_and(|f| f.datum_type == f32::datum_type());
+        if !f32_in || !k.is_finite() {
+            break;
+        }
+        // t = op(d, k) (or op(k, d)) for the node's data input d
+        let op = &bin.0;
+        let (na, nb) = if op.is::<Mul>() {
+            (a * k, b)
+        } else if op.is::<Add>() {
+            (a, a * k + b)
+        } else if op.is::<Sub>() && slot == 0 {
+            (a, b - a * k)
+        } else if op.is::<Sub>() {
+            (-a, a * k + b)
+        } else if op.is::<Div>() && slot == 0 && k != 0.0 {
+            (a / k, b)
+        } else {
+            break;
+        };
+        (at, a, b) = (prev, na, nb);
+    }
+    Scaled {
+        source: at,
+        integer: false,
+        a,
+        b,
+    }
+}
+
+/// Returns the convs replaced, and how many of them took their input's scaling.
+pub(super) fn replace_convs(model: &mut TypedModel) -> TractResult<(usize, usize)> {
+    let (mut n, mut scalings) = (0, 0);
     for id in model.eval_order()? {
         let node = model.node(id);
-        let Some(t) = conv_of(model, node) else {
+        let Some(mut t) = conv_of(model, node) else {
             continue;
         };
         let (c, o) = (t.geometry.channels, t.bias.len());
@@ -73,7 +158,40 @@ pub(super) fn replace_convs(model: &mut TypedModel) -> TractResult<usize> {
             Some((clamp, last)) => (Some(clamp), last),
             None => (None, id),
         };
-        let patches = Im2col3x3::new(t.geometry)?;
+        let scaled = scaled_input(model, node.inputs[0]);
+        let source_ok = model
+            .outlet_fact(scaled.source)?
+            .shape
+            .as_concrete()
+            .is_some_and(|s| {
+                Im2col3x3::new(t.geometry)
+                    .and_then(|p| p.output_shape(s))
+                    .is_ok()
+            });
+        let folds = source_ok
+            && scaled.a != 0.0
+            && scaled.a.is_finite()
+            && scaled.b.is_finite()
+            && scaled.source != node.inputs[0];
+        let scaled = if folds {
+            scaled
+        } else {
+            Scaled {
+                source: node.inputs[0],
+                integer: false,
+                a: 1.0,
+                b: 0.0,
+            }
+        };
+        // conv(a x + b) with 0 in the padding = conv'(x) with -b / a in the padding:
+        // weights a w, bias + b sum(w)
+        let (a, b) = (scaled.a, scaled.b);
+        for (oc, row) in t.weights.chunks_exact_mut(9 * c).enumerate() {
+            t.bias[oc] += b * row.iter().sum::<f32>();
+            row.iter_mut().for_each(|w| *w *= a);
+        }
+        let patches =
+            Im2col3x3::new(t.geometry)?.with_input(scaled.integer, vec![0.0 - b / a; c])?;
         let conv = Pointwise::new(9 * c, o, &t.weights, &t.bias, false, clamp)?
             .with_layout(true, true, true);
         // the conv's own output shape, as the two ops compute it ([1, oh, ow, o])
@@ -83,12 +201,13 @@ pub(super) fn replace_convs(model: &mut TypedModel) -> TractResult<usize> {
         }
         let name = node.name.clone();
         let mut patch = TypedModelPatch::default();
-        let x = patch.tap_model(model, node.inputs[0])?;
+        let x = patch.tap_model(model, scaled.source)?;
         let p = patch.wire_node(format!("{name}.patches"), patches, &[x])?;
         let y = patch.wire_node(&name, conv, &p)?;
         patch.shunt_outside(model, OutletId::new(last, 0), y[0])?;
         patch.apply(model)?;
         n += 1;
+        scalings += usize::from(folds);
     }
-    Ok(n)
+    Ok((n, scalings))
 }

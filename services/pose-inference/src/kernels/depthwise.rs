@@ -75,7 +75,7 @@ impl Geometry {
     }
 
     /// Rows / columns of the zero-padded plane the taps read.
-    fn padded(&self) -> [usize; 2] {
+    pub(super) fn padded(&self) -> [usize; 2] {
         core::array::from_fn(|a| {
             let needed = (self.output_hw[a] - 1) * self.stride + 3;
             needed.max(self.input_hw[a] + self.pad_before[a])
@@ -111,6 +111,8 @@ pub struct PairsOut {
     /// The clamp's bounds, scaled: `hi` is `x_levels`.
     lo: f32,
     hi: f32,
+    /// The f32 value of one integer: the clamp's upper bound / `x_levels`.
+    step: f32,
     pub layout: Pairs,
 }
 
@@ -166,6 +168,7 @@ impl Depthwise3x3 {
             bias: self.bias.iter().map(|b| b * inv).collect(),
             lo: lo * inv,
             hi: x_levels as f32,
+            step: hi / x_levels as f32,
             layout: Pairs::new(g.channels, oh * ow),
         });
         Ok(self)
@@ -188,7 +191,10 @@ impl Depthwise3x3 {
         let [h, w] = self.geometry.input_hw;
         ensure!(x.len() == c * h * w && y.len() == p.layout.ints());
         let portable = portable_wanted()?;
-        SCRATCH.with_borrow_mut(|scratch| dispatch_pairs(&args, p.layout, y, scratch, portable));
+        let seen = SCRATCH
+            .with_borrow_mut(|scratch| dispatch_pairs(&args, p.layout, y, scratch, portable));
+        let at = p.layout.ints() - 4;
+        y[at..].copy_from_slice(&Pairs::trailer(seen, p.step));
         Ok(())
     }
 
@@ -273,7 +279,7 @@ fn dispatch_pairs(
     y: &mut [i32],
     scratch: &mut (Vec<f32>, Vec<f32>),
     portable: bool,
-) {
+) -> i32 {
     #[cfg(target_arch = "x86_64")]
     if !portable
         && std::arch::is_x86_feature_detected!("avx2")
@@ -293,7 +299,7 @@ unsafe fn dispatch_pairs_avx2_fma(
     layout: Pairs,
     y: &mut [i32],
     scratch: &mut (Vec<f32>, Vec<f32>),
-) {
+) -> i32 {
     chw_pairs::<true>(a, layout, y, scratch, true)
 }
 
@@ -335,7 +341,8 @@ fn chw<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f3
 
 /// [`chw`] with the output as a 1x1 conv's integer [`Pairs`] (`a.clamp` the scaled bounds):
 /// two channels' flat outputs, then each output row of both as one `i32` a pixel, 4 pixels a
-/// step on x86-64 (`vectors`; the lane form otherwise and in tests).
+/// step on x86-64 (`vectors`; the lane form otherwise and in tests). Writes the rows, not the
+/// trailer; returns every integer ORed together (the trailer's NaN flag).
 #[inline(always)]
 fn chw_pairs<const FMA: bool>(
     a: &Args,
@@ -343,13 +350,13 @@ fn chw_pairs<const FMA: bool>(
     y: &mut [i32],
     scratch: &mut (Vec<f32>, Vec<f32>),
     vectors: bool,
-) {
+) -> i32 {
     let plan = ChwPlan::new(a.g);
     let (phases, flats) = plan.scratch(scratch, 2);
     let (c, [oh, ow]) = (a.g.channels, a.g.output_hw);
     let (lo, hi) = a.clamp.expect("integer pairs come from a clamped conv");
     assert!(y.len() == layout.ints() && layout.padded >= oh * ow);
-    let (rows, flag) = y.split_at_mut(layout.ints() - 4);
+    let rows = &mut y[..layout.ints() - 4];
     let mut seen = 0i32;
     for (pair, row) in rows.chunks_exact_mut(layout.padded).enumerate() {
         let ch = 2 * pair;
@@ -374,7 +381,7 @@ fn chw_pairs<const FMA: bool>(
         }
         past.fill(0);
     }
-    flag.fill(seen);
+    seen
 }
 
 /// One output row of two channels (`odd` `None`: zeros) into `dst`, a pixel's pair an `i32`:
@@ -1029,15 +1036,19 @@ mod tests {
                         };
                         let mut scratch = (vec![7.0; 3], vec![-1.0; 5]);
                         let mut lanes = vec![-1; p.layout.ints()];
-                        chw_pairs::<false>(&args, p.layout, &mut lanes, &mut scratch, false);
+                        let seen =
+                            chw_pairs::<false>(&args, p.layout, &mut lanes, &mut scratch, false);
                         let mut sse = vec![-1; p.layout.ints()];
-                        chw_pairs::<false>(&args, p.layout, &mut sse, &mut scratch, true);
-                        assert_eq!(sse, lanes, "{g:?}");
+                        let sse_seen =
+                            chw_pairs::<false>(&args, p.layout, &mut sse, &mut scratch, true);
+                        assert_eq!((sse, sse_seen), (lanes.clone(), seen), "{g:?}");
+                        assert!(seen >= 0, "{g:?}: the NaN flag {seen:#x}");
                         let [oh, ow] = g.output_hw;
                         let pixels = oh * ow;
                         for (pair, row) in lanes.chunks(p.layout.padded).enumerate() {
                             if pair == p.layout.rows {
-                                assert!(row.iter().all(|&f| f >= 0), "{g:?}: the NaN flag {row:?}");
+                                // the trailer: not the rows' writer's
+                                assert_eq!(row, [-1; 4], "{g:?}");
                                 continue;
                             }
                             for (px, &v) in row.iter().enumerate() {
@@ -1084,8 +1095,10 @@ mod tests {
                 x[at] = bad;
                 let mut y = vec![0; len];
                 dw.run_pairs(&x, &mut y).unwrap();
-                let flagged = y[len - 4..].iter().all(|&f| f < 0);
+                let flagged = y[len - 4] < 0;
                 assert_eq!(flagged, bad.is_nan(), "{bad} at {at}");
+                // the step the 1x1 conv scales by: the clamp's bound over the levels
+                assert_eq!(y[len - 3..], [(6.0f32 / 1000.0).to_bits() as i32, 0, 0]);
             }
         }
     }

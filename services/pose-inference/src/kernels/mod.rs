@@ -11,13 +11,15 @@
 //!   hundredths of a pixel except at near-ties of two heatmap cells (`tests/kernels.rs`);
 //!   `REFSENSE_POINTWISE=tract` keeps tract's f32 kernels;
 //! - on a CPU without FMA, the first conv (3x3 over the image, group 1) too: as its input's
-//!   3x3 patches ([`im2col::Im2col3x3`]) and a 1x1 conv of 27 channels in those integers;
+//!   3x3 patches ([`im2col::Im2col3x3`]) and a 1x1 conv of 27 channels in those integers,
+//!   with the image's cast and scaling (`x * 0.00784302 - 1`) folded into its weights;
 //! - a head read only at a few cells (MoveNet's regression and offset heads: a 3x3
 //!   depthwise conv and two 1x1 convs over 48x48 cells, read by a `GatherNd` at 1 and 17)
 //!   is computed at those cells only ([`head::GatheredHead`]);
 //! - a clamped depthwise conv whose only consumer is one of those 1x1 convs writes that conv's
 //!   16-bit input itself ([`pointwise::Pairs`]), scaled by the clamp's bound: no f32 plane,
-//!   no search for its largest value, no conversion pass between them;
+//!   no search for its largest value, no conversion pass between them; so do the first
+//!   conv's patches, from the image's integers;
 //! - a binary op's constant operand whose values are all equal becomes a one-element constant,
 //!   so tract runs it as a by-scalar op: MoveNet's input scaling `x * [1/127.5; 3]` went
 //!   through tract's generic broadcasting path at 1 ms a frame.
@@ -83,9 +85,11 @@ pub struct Replaced {
     pub pointwise: usize,
     /// 3x3 convs of group 1 (with their clamp), as patches and a 1x1 conv
     pub convs: usize,
+    /// of those, convs whose input's affine scaling (and cast from `i32`) went into them
+    pub scaled_inputs: usize,
     /// heads computed only at the cells a `GatherNd` reads
     pub heads: usize,
-    /// depthwise convs writing their 1x1 conv's integer input
+    /// depthwise convs and patches writing their 1x1 conv's integer input
     pub pairs: usize,
 }
 
@@ -93,13 +97,15 @@ impl std::fmt::Display for Replaced {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "{} depthwise convs ({} with their clamp), {} 1x1 convs, {} 3x3 convs as patches, \
-             {} resizes, {} uniform constants, {} heads at their gathered cells, {} depthwise \
-             convs writing their 1x1 conv's integers",
+            "{} depthwise convs ({} with their clamp), {} 1x1 convs, {} 3x3 convs as patches \
+             ({} with their input's scaling), {} resizes, {} uniform constants, {} heads at \
+             their gathered cells, {} depthwise convs and patches writing their 1x1 conv's \
+             integers",
             self.depthwise,
             self.clamps,
             self.pointwise,
             self.convs,
+            self.scaled_inputs,
             self.resizes,
             self.uniform_consts,
             self.heads,
@@ -123,7 +129,7 @@ pub fn optimize(mut model: TypedModel, kernels: Kernels) -> TractResult<(TypedMo
     let convs = depthwise_convs(&model)?;
     replaced.heads = replace_heads(&mut model, &convs)?;
     if pointwise_wanted(kernels)? {
-        replaced.convs = replace_convs(&mut model)?;
+        (replaced.convs, replaced.scaled_inputs) = replace_convs(&mut model)?;
         replaced.pointwise = replace_pointwise(&mut model)?;
     }
     model.optimize()?;

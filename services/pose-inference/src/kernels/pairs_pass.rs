@@ -2,7 +2,9 @@
 //! [`Depthwise3x3`] whose only consumer is a [`Pointwise`] (MobileNetV2's depthwise conv and
 //! the 1x1 projection after it) writes that conv's integer input directly ([`super::pointwise::Pairs`]), scaled
 //! by the clamp's upper bound. The f32 plane between them, the 1x1 conv's search for its
-//! largest magnitude and its conversion of the plane into integers all go.
+//! largest magnitude and its conversion of the plane into integers all go. So do the first
+//! conv's f32 patches: its [`Im2col3x3`] writes the pairs itself, scaled by the input's
+//! largest magnitude as the 1x1 conv would (an integer input exactly).
 //!
 //! The steps differ from the f32 path's: `bound / x_levels` (ReLU6: `6 / x_levels`) instead of
 //! `largest / x_levels`, so an input whose largest value is under the bound is held in fewer
@@ -13,6 +15,7 @@ use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::bail;
 
 use super::depthwise::{Depthwise3x3, Layout};
+use super::im2col::Im2col3x3;
 use super::pointwise::Pointwise;
 use super::pointwise_pass::sole_consumer;
 
@@ -20,7 +23,7 @@ use super::pointwise_pass::sole_consumer;
 /// (`scripts/nao-check.sh --cost`).
 pub const PAIRS_ENV: &str = "REFSENSE_PAIRS";
 
-/// Returns how many depthwise convs now write their 1x1 conv's integers.
+/// Returns how many depthwise convs and patches now write their 1x1 conv's integers.
 pub(super) fn fuse_pairs(model: &mut TypedModel) -> TractResult<usize> {
     match std::env::var(PAIRS_ENV).as_deref().unwrap_or("auto") {
         "auto" => {}
@@ -30,13 +33,7 @@ pub(super) fn fuse_pairs(model: &mut TypedModel) -> TractResult<usize> {
     let mut n = 0;
     for id in model.eval_order()? {
         let node = model.node(id);
-        let Some(dw) = node.op_as::<Depthwise3x3>() else {
-            continue;
-        };
-        let clamped = dw
-            .clamp
-            .is_some_and(|(lo, hi)| 0.0 <= lo && lo < hi && hi.is_finite());
-        if dw.geometry.layout != Layout::Chw || dw.pairs.is_some() || !clamped {
+        if !node.op_is::<Depthwise3x3>() && !node.op_is::<Im2col3x3>() {
             continue;
         }
         let Some((conv, 0)) = sole_consumer(model, OutletId::new(id, 0)) else {
@@ -45,16 +42,34 @@ pub(super) fn fuse_pairs(model: &mut TypedModel) -> TractResult<usize> {
         let Some(pw) = conv.op_as::<Pointwise>() else {
             continue;
         };
-        if pw.input_channels_last || pw.pairs_input.is_some() {
+        if pw.pairs_input.is_some() {
             continue;
         }
+        let writer: Box<dyn TypedOp> = if let Some(dw) = node.op_as::<Depthwise3x3>() {
+            let clamped = dw
+                .clamp
+                .is_some_and(|(lo, hi)| 0.0 <= lo && lo < hi && hi.is_finite());
+            if dw.geometry.layout != Layout::Chw
+                || dw.pairs.is_some()
+                || !clamped
+                || pw.input_channels_last
+            {
+                continue;
+            }
+            Box::new(dw.clone().writing_pairs(pw.x_levels)?)
+        } else if let Some(patches) = node.op_as::<Im2col3x3>() {
+            if patches.pairs.is_some() || !pw.input_channels_last {
+                continue;
+            }
+            Box::new(patches.clone().writing_pairs(pw.x_levels)?)
+        } else {
+            continue;
+        };
         let shape = model.outlet_fact(OutletId::new(id, 0))?.shape.as_concrete();
         let Some(shape) = shape.map(<[usize]>::to_vec) else {
             continue;
         };
-        let hi = dw.clamp.map_or(0.0, |c| c.1);
-        let writer = dw.clone().writing_pairs(pw.x_levels)?;
-        let reader = pw.clone().reading_pairs(hi, &shape)?;
+        let reader = pw.clone().reading_pairs(&shape)?;
         let (conv_id, conv_name, conv_inputs) = (conv.id, conv.name.clone(), conv.inputs.clone());
         let mut patch = TypedModelPatch::default();
         let tap = patch.tap_model(model, node.inputs[0])?;
@@ -111,7 +126,7 @@ mod tests {
                 pw.run(&planes, residual.as_deref(), &mut want).unwrap();
                 let shape = [c, g.output_hw[0], g.output_hw[1]];
                 let writer = dw.clone().writing_pairs(pw.x_levels).unwrap();
-                let reader = pw.clone().reading_pairs(6.0, &shape).unwrap();
+                let reader = pw.clone().reading_pairs(&shape).unwrap();
                 let mut pairs = vec![0; writer.pairs.as_ref().unwrap().layout.ints() + 4];
                 // aligned as the tensor is: the sum loop's loads need it
                 let skip = pairs.as_ptr().align_offset(16);
@@ -149,12 +164,13 @@ mod tests {
         }
     }
 
-    /// A misaligned or wrongly sized pairs input is an error, not a wrong answer.
+    /// A misaligned or wrongly sized pairs input, or one whose step is not a finite value of
+    /// at least 0, is an error, not a wrong answer.
     #[test]
     fn pairs_of_the_wrong_layout_are_refused() {
         let pw = Pointwise::new(4, 4, &values(16, 1.0), &values(4, 2.0), false, None)
             .unwrap()
-            .reading_pairs(6.0, &[4, 6, 6])
+            .reading_pairs(&[4, 6, 6])
             .unwrap();
         let mut y = vec![0.0; 4 * 36];
         let pairs = vec![0; 2 * 36 + 4 + 8];
@@ -163,6 +179,14 @@ mod tests {
         pw.run_pairs(ok, 36, None, &mut y).unwrap();
         let short = &pairs[skip..][..2 * 36];
         assert!(pw.run_pairs(short, 36, None, &mut y).is_err());
+        for bad in [f32::INFINITY, f32::NAN, -1.0] {
+            let mut trailer_bad = pairs.clone();
+            trailer_bad[skip + 2 * 36 + 1] = bad.to_bits() as i32;
+            let err = pw
+                .run_pairs(&trailer_bad[skip..][..2 * 36 + 4], 36, None, &mut y)
+                .unwrap_err();
+            assert!(format!("{err}").contains("step"), "{err}");
+        }
         let misaligned = &pairs[skip + 1..][..2 * 36 + 4];
         let err = pw.run_pairs(misaligned, 36, None, &mut y).unwrap_err();
         assert!(format!("{err}").contains("aligned"), "{err}");

@@ -75,7 +75,7 @@ pub struct Pointwise {
     /// The output is `[1, h, w, out_channels]`.
     pub channels_last: bool,
     /// The input comes as integers already ([`Pairs`], written by the op before: a clamped
-    /// depthwise conv), scaled by this bound, not by its largest magnitude.
+    /// depthwise conv, or the first conv's patches), with the step they were scaled by.
     pub pairs_input: Option<PairsInput>,
 }
 
@@ -84,19 +84,18 @@ impl Eq for Pointwise {}
 /// What a 1x1 conv whose input is [`Pairs`] must know of it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PairsInput {
-    /// The magnitude that became `x_levels`: every input value is in `[0, bound]`.
-    pub bound: f32,
-    /// The shape of the f32 input the pairs stand for (`[k, h, w]` or `[1, k, h, w]`).
+    /// The shape of the f32 input the pairs stand for (`[k, h, w]` or `[1, k, h, w]`; `[h,
+    /// w, k]` or `[1, h, w, k]` for an op whose input is channels last).
     pub shape: TVec<usize>,
 }
 
 /// The layout of a 1x1 conv's input as integers, for an op that writes them directly (a
-/// clamped depthwise conv: [`super::depthwise::Depthwise3x3::writing_pairs`]), so the conv
-/// skips finding the input's largest magnitude and converting it: `rows` channel pairs of
-/// `padded` pixels, each pixel's pair one `i32` (the even channel in the low 16 bits, the odd
-/// one in the high), the pixels past the plane and the padding rows zero; then 4 `i32`s whose
-/// sign bit is set if any value was NaN (the conv's output is then NaN, as from an f32
-/// input). Values are in `[0, x_levels]`: only inputs that are never negative come this way.
+/// clamped depthwise conv: [`super::depthwise::Depthwise3x3::writing_pairs`]; the first
+/// conv's patches: [`super::im2col::Im2col3x3::writing_pairs`]), so the conv skips finding
+/// the input's largest magnitude and converting it: `rows` channel pairs of `padded` pixels,
+/// each pixel's pair one `i32` (the even channel in the low 16 bits, the odd one in the
+/// high), the pixels past the plane and the padding rows zero; then the [`Pairs::trailer`].
+/// Values are in `[-x_levels, x_levels]` of the conv that reads them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Pairs {
     pub rows: usize,
@@ -111,9 +110,16 @@ impl Pairs {
         }
     }
 
-    /// `i32`s in the tensor, the NaN flag included.
+    /// `i32`s in the tensor, the trailer included.
     pub fn ints(&self) -> usize {
         self.rows * self.padded + 4
+    }
+
+    /// The 4 `i32`s after the rows: `seen`, whose sign bit is set if any input value was NaN
+    /// (the conv's output is then NaN, as from an f32 input); the bits of `step`, the f32 value
+    /// of one integer (what the conv scales its sums by); two zeros.
+    pub fn trailer(seen: i32, step: f32) -> [i32; 4] {
+        [seen, step.to_bits() as i32, 0, 0]
     }
 
     /// The tensor's alignment in bytes: the sum loop's aligned loads.
@@ -223,16 +229,10 @@ impl Pointwise {
         })
     }
 
-    /// The same op taking its input as [`Pairs`] of values in `[0, bound]` that stand for an
-    /// f32 input of `shape`.
-    pub fn reading_pairs(mut self, bound: f32, shape: &[usize]) -> TractResult<Pointwise> {
-        ensure!(
-            bound > 0.0 && bound.is_finite() && !self.input_channels_last,
-            "integer pairs bounded by {bound} for {self:?}"
-        );
+    /// The same op taking its input as [`Pairs`] that stand for an f32 input of `shape`.
+    pub fn reading_pairs(mut self, shape: &[usize]) -> TractResult<Pointwise> {
         self.output_shape(shape)?;
         self.pairs_input = Some(PairsInput {
-            bound,
             shape: shape.into(),
         });
         Ok(self)
@@ -305,11 +305,10 @@ impl Pointwise {
         residual: Option<&[f32]>,
         y: &mut [f32],
     ) -> TractResult<()> {
-        let bound = self
-            .pairs_input
-            .as_ref()
-            .context("a 1x1 conv of f32 input given integer pairs")?
-            .bound;
+        ensure!(
+            self.pairs_input.is_some(),
+            "a 1x1 conv of f32 input given integer pairs"
+        );
         let layout = Pairs::new(self.in_channels, pixels);
         ensure!(
             pairs.len() == layout.ints(),
@@ -324,11 +323,16 @@ impl Pointwise {
             Pairs::ALIGN
         );
         self.check_output(pixels, residual, y)?;
-        let (data, flag) = pairs.split_at(pairs.len() - 4);
-        if flag.iter().any(|&f| f < 0) {
+        let (data, trailer) = pairs.split_at(pairs.len() - 4);
+        if trailer[0] < 0 {
             y.fill(f32::NAN);
             return Ok(());
         }
+        let step = f32::from_bits(trailer[1] as u32);
+        ensure!(
+            step.is_finite() && step >= 0.0,
+            "integer pairs with a step of {step}"
+        );
         // SAFETY: `data` is aligned for `Pair16` (checked above) and holds a whole number of
         // them (`rows * padded`, `padded` a multiple of 12); `Pair16` is 8 `i16`s, as
         // plain as the 4 `i32`s it is read from.
@@ -338,7 +342,7 @@ impl Pointwise {
             data,
             stride: layout.padded / 4,
         };
-        self.blocks(&xi, bound / self.x_levels as f32, residual, y, true);
+        self.blocks(&xi, step, residual, y, true);
         Ok(())
     }
 
@@ -946,7 +950,7 @@ impl Op for Pointwise {
                 self.clamp
             ),
             match &self.pairs_input {
-                Some(p) => format!("input as integer pairs of values in [0, {}]", p.bound),
+                Some(p) => format!("input as integer pairs standing for {:?}", p.shape),
                 None => "input f32, scaled by its largest magnitude".into(),
             },
         ])
@@ -1013,10 +1017,9 @@ impl Pointwise {
             );
             return Ok(());
         };
-        let [.., h, w] = p.shape[..] else {
-            bail!("RefsensePointwise pairs of {:?}", p.shape)
-        };
-        let want = Pairs::new(self.in_channels, h * w).ints();
+        let out = self.output_shape(&p.shape)?;
+        let pixels = out.iter().product::<usize>() / self.out_channels;
+        let want = Pairs::new(self.in_channels, pixels).ints();
         ensure!(
             fact.datum_type == i32::datum_type() && fact.shape.as_concrete() == Some(&[want]),
             "RefsensePointwise takes {want} integer pairs (i32), got {fact:?}"
