@@ -415,7 +415,7 @@ fn pointwise_model(
     o: usize,
     [h, w]: [usize; 2],
     residual: bool,
-    relu6: bool,
+    clamp: Option<f32>,
 ) -> (TypedModel, Tensor) {
     let (inputs, output) = axes.split_once(",OI->").unwrap();
     let x_shape = match inputs {
@@ -459,12 +459,15 @@ fn pointwise_model(
             .wire_node("add", tract_onnx::tract_core::ops::math::add(), &[y[0], x])
             .unwrap();
     }
-    if relu6 {
+    if let Some(bound) = clamp {
         let one = |v: f32| Tensor::from_shape(&vec![1; y_shape.len()], &[v]).unwrap();
         let lo = model.add_const("lo", one(0.0)).unwrap();
-        let hi = model.add_const("hi", one(6.0)).unwrap();
-        y = model.wire_node("relu6.max", max(), &[y[0], lo]).unwrap();
-        y = model.wire_node("relu6.min", min(), &[y[0], hi]).unwrap();
+        y = model.wire_node("relu.max", max(), &[y[0], lo]).unwrap();
+        // an infinite bound: a ReLU alone
+        if bound.is_finite() {
+            let hi = model.add_const("hi", one(bound)).unwrap();
+            y = model.wire_node("relu6.min", min(), &[y[0], hi]).unwrap();
+        }
     }
     model.select_output_outlets(&y).unwrap();
     let input = Tensor::from_shape(&x_shape, &values(k * h * w, 2.0)).unwrap();
@@ -494,10 +497,18 @@ fn one_by_one_convs_built_from_tracts_einsum_give_tracts_answers() {
             for hw in [[12, 12], [7, 9], [1, 3], [24, 24]] {
                 let alike = k == o && axes.starts_with('N') == axes.contains("->N");
                 for residual in [false, true].into_iter().filter(|r| !r || alike) {
-                    for relu6 in [false, true] {
+                    for clamp in [None, Some(6.0), Some(f32::INFINITY)] {
                         let what =
-                            format!("{axes} {k}->{o} {hw:?} residual {residual} relu6 {relu6}");
-                        let (model, input) = pointwise_model(axes, k, o, hw, residual, relu6);
+                            format!("{axes} {k}->{o} {hw:?} residual {residual} clamp {clamp:?}");
+                        let (model, input) = pointwise_model(axes, k, o, hw, residual, clamp);
+                        // the clamp (a ReLU6, or a ReLU alone) goes into the conv
+                        let (plan, _) = optimize(model.clone(), Kernels::RefsenseAll).unwrap();
+                        let left: Vec<_> = plan.nodes().iter().map(|n| n.op.name()).collect();
+                        assert!(
+                            left.iter()
+                                .all(|n| !n.contains("Max") && !n.contains("Min")),
+                            "{what}: {left:?}"
+                        );
                         let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
                         assert_eq!(replaced.pointwise, 1, "{what}: {replaced:?}");
                         // 16-bit integers: within 1e-4 of the largest sum there could be (k
@@ -512,9 +523,9 @@ fn one_by_one_convs_built_from_tracts_einsum_give_tracts_answers() {
             }
         }
     }
-    // 5 layouts x 8 conv shapes x 4 sizes x 2 clamps, and the residual for the 3 square convs
+    // 5 layouts x 8 conv shapes x 4 sizes x 3 clamps, and the residual for the 3 square convs
     // where input and output are alike (OHW from IHW, NOHW from NIHW)
-    assert_eq!(n, 5 * 8 * 4 * 2 + 2 * 3 * 4 * 2);
+    assert_eq!(n, 5 * 8 * 4 * 3 + 2 * 3 * 4 * 3);
 }
 
 /// A depthwise conv (CHW) and a 1x1 conv of `o` channels after it (`NIHW,OI->NOHW` with its

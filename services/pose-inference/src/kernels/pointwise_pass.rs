@@ -109,11 +109,13 @@ pub(super) fn by_const_after<T: BinMiniOp>(model: &TypedModel, id: usize) -> Opt
 }
 
 /// The `max` then `min` by constants that follow node `id`'s output, if they do (alone): the
-/// bounds and the `min` node.
+/// bounds and the `min` node; a `max` alone (a ReLU) is a clamp to `[lo, +inf]`.
 pub(super) fn clamp_after(model: &TypedModel, id: usize) -> Option<((f32, f32), usize)> {
     let (lo, max) = by_const_after::<Max>(model, id)?;
-    let (hi, min) = by_const_after::<Min>(model, max)?;
-    Some(((lo, hi), min))
+    Some(match by_const_after::<Min>(model, max) {
+        Some((hi, min)) => ((lo, hi), min),
+        None => ((lo, f32::INFINITY), max),
+    })
 }
 
 /// A decluttered 1x1 conv: tract's f32 `EinSum` of an input with constant `[o, k]` weights (or
