@@ -57,7 +57,8 @@ fn movenet_against_tract(kernels: Kernels, expected: Replaced) -> f32 {
 
 /// MoveNet's regression and offset heads at the cells read (each with its depthwise conv and
 /// two 1x1 convs); every other depthwise conv and every resize, and the clamps that follow 17
-/// of the convs (the other 5 feed their 1x1 projection directly).
+/// of the convs (the other 5 feed their 1x1 projection directly); the keypoint grid's
+/// broadcast `Sub`s and the small `Add`s beside them.
 const DEPTHWISE_AND_RESIZES: Replaced = Replaced {
     uniform_consts: 2,
     depthwise: 22,
@@ -68,6 +69,7 @@ const DEPTHWISE_AND_RESIZES: Replaced = Replaced {
     scaled_inputs: 0,
     heads: 2,
     pairs: 0,
+    broadcasts: 6,
 };
 
 #[test]
@@ -331,6 +333,37 @@ fn three_by_three_convs_built_from_tracts_conv_op_give_tracts_answers() {
         let (replaced, d, _) = both_ways_with(model, input, Kernels::RefsenseAll);
         assert_eq!(replaced.convs, 0, "{fmt:?} {shape:?}");
         assert!(d < 1e-4, "{fmt:?} {shape:?}: {d}");
+    }
+}
+
+/// Binary ops whose operands broadcast against each other, as tract leaves them on its
+/// generic path (MoveNet's keypoint grid among them): refsense's, bit for bit tract's answer.
+#[test]
+fn broadcast_binary_ops_give_tracts_answers_exactly() {
+    use tract_onnx::tract_core::ops::math::{add, mul, sub};
+    type Wire = fn() -> tract_onnx::tract_core::ops::binary::TypedBinOp;
+    let shapes: &[([usize; 3], [usize; 3])] = &[
+        ([48, 48, 1], [1, 1, 17]),
+        ([3, 1, 5], [3, 4, 1]),
+        ([1, 6, 2], [4, 1, 1]),
+    ];
+    let ops: &[Wire] = &[add, sub, mul];
+    for &(sa, sb) in shapes {
+        for op in ops {
+            let mut model = TypedModel::default();
+            let a = model.add_source("a", f32::fact(sa)).unwrap();
+            let b = model.add_source("b", f32::fact(sb)).unwrap();
+            let y = wire_with_rank_broadcast("op", &mut model, op(), &[a, b]).unwrap();
+            model.select_output_outlets(&y).unwrap();
+            let inputs = [
+                Tensor::from_shape(&sa, &values(sa.iter().product(), 0.5)).unwrap(),
+                Tensor::from_shape(&sb, &values(sb.iter().product(), 2.5)).unwrap(),
+            ];
+            let (replaced, d, _) = both_ways_on(model, &inputs, Kernels::Refsense);
+            let what = format!("{:?} {sa:?} {sb:?}", op());
+            assert_eq!(replaced.broadcasts, 1, "{what}: {replaced:?}");
+            assert_eq!(d, 0.0, "{what}");
+        }
     }
 }
 

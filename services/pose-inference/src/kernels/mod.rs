@@ -20,6 +20,8 @@
 //!   16-bit input itself ([`pointwise::Pairs`]), scaled by the clamp's bound: no f32 plane,
 //!   no search for its largest value, no conversion pass between them; so do the first
 //!   conv's patches, from the image's integers;
+//! - an f32 add, subtract or multiply of operands that broadcast against each other, which
+//!   tract leaves on its generic path ([`broadcast::Broadcast`]: MoveNet's keypoint grid);
 //! - a binary op's constant operand whose values are all equal becomes a one-element constant,
 //!   so tract runs it as a by-scalar op: MoveNet's input scaling `x * [1/127.5; 3]` went
 //!   through tract's generic broadcasting path at 1 ms a frame.
@@ -30,6 +32,7 @@
 //! match what the kernel computes, and left as it is otherwise. [`optimize`] returns what it replaced,
 //! and the tests compare the whole plan against tract's own on real frames.
 
+pub mod broadcast;
 pub mod depthwise;
 pub mod head;
 pub mod im2col;
@@ -37,6 +40,7 @@ pub mod pointwise;
 pub mod resize;
 
 // One rewrite pass per file, the graph questions they share, and the kernel ops' helpers.
+mod broadcast_pass;
 mod conv_pass;
 mod depthwise_pass;
 mod graph;
@@ -49,6 +53,7 @@ mod uniform_consts;
 
 use tract_onnx::prelude::*;
 
+use broadcast_pass::replace_broadcasts;
 use conv_pass::replace_convs;
 use depthwise_pass::{depthwise_convs, replace_depthwise};
 use head_pass::replace_heads;
@@ -91,6 +96,8 @@ pub struct Replaced {
     pub heads: usize,
     /// depthwise convs and patches writing their 1x1 conv's integer input
     pub pairs: usize,
+    /// f32 binary ops of operands that broadcast, off tract's generic path
+    pub broadcasts: usize,
 }
 
 impl std::fmt::Display for Replaced {
@@ -100,7 +107,7 @@ impl std::fmt::Display for Replaced {
             "{} depthwise convs ({} with their clamp), {} 1x1 convs, {} 3x3 convs as patches \
              ({} with their input's scaling), {} resizes, {} uniform constants, {} heads at \
              their gathered cells, {} depthwise convs and patches writing their 1x1 conv's \
-             integers",
+             integers, {} broadcast binary ops",
             self.depthwise,
             self.clamps,
             self.pointwise,
@@ -109,7 +116,8 @@ impl std::fmt::Display for Replaced {
             self.resizes,
             self.uniform_consts,
             self.heads,
-            self.pairs
+            self.pairs,
+            self.broadcasts
         )
     }
 }
@@ -136,6 +144,7 @@ pub fn optimize(mut model: TypedModel, kernels: Kernels) -> TractResult<(TypedMo
     replaced.depthwise = replace_depthwise(&mut model, &convs, &mut replaced.clamps)?;
     replaced.pairs = fuse_pairs(&mut model)?;
     replaced.resizes = replace_resizes(&mut model)?;
+    replaced.broadcasts = replace_broadcasts(&mut model)?;
     Ok((model.into_compact()?, replaced))
 }
 
