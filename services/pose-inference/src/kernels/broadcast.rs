@@ -17,7 +17,7 @@ pub enum Arith {
 }
 
 impl Arith {
-    #[inline(always)]
+    #[cfg(test)]
     fn apply(self, a: f32, b: f32) -> f32 {
         match self {
             Arith::Add => a + b,
@@ -73,19 +73,52 @@ impl Broadcast {
         if y.is_empty() {
             return Ok(());
         }
-        let (sa, sb) = (strides(&self.a, &out), strides(&self.b, &out));
+        // the operation chosen once, outside the loops
+        match self.op {
+            Arith::Add => self.rows(a, b, y, &out, |a, b| a + b),
+            Arith::Sub => self.rows(a, b, y, &out, |a, b| a - b),
+            Arith::Mul => self.rows(a, b, y, &out, |a, b| a * b),
+        }
+        Ok(())
+    }
+
+    /// [`Broadcast::run`] of `f`, one output row (the last axis) at a time: each operand's
+    /// row a slice of exactly that length, or one value held (the loops vectorise).
+    #[inline(always)]
+    fn rows(
+        &self,
+        a: &[f32],
+        b: &[f32],
+        y: &mut [f32],
+        out: &[usize],
+        f: impl Fn(f32, f32) -> f32,
+    ) {
+        let (sa, sb) = (strides(&self.a, out), strides(&self.b, out));
         let r = out.len();
         let n = out[r - 1];
         // the outer axes as an odometer, the offsets moved with it
         let mut index = vec![0usize; r - 1];
         let (mut at_a, mut at_b) = (0usize, 0usize);
         for row in y.chunks_exact_mut(n) {
-            let (ra, rb) = (&a[at_a..], &b[at_b..]);
             match (sa[r - 1], sb[r - 1]) {
-                (0, 0) => row.fill(self.op.apply(ra[0], rb[0])),
-                (0, _) => each(row, |i| self.op.apply(ra[0], rb[i])),
-                (_, 0) => each(row, |i| self.op.apply(ra[i], rb[0])),
-                _ => each(row, |i| self.op.apply(ra[i], rb[i])),
+                (0, 0) => row.fill(f(a[at_a], b[at_b])),
+                (0, _) => {
+                    let x = a[at_a];
+                    for (v, &w) in row.iter_mut().zip(&b[at_b..][..n]) {
+                        *v = f(x, w);
+                    }
+                }
+                (_, 0) => {
+                    let w = b[at_b];
+                    for (v, &x) in row.iter_mut().zip(&a[at_a..][..n]) {
+                        *v = f(x, w);
+                    }
+                }
+                _ => {
+                    for ((v, &x), &w) in row.iter_mut().zip(&a[at_a..][..n]).zip(&b[at_b..][..n]) {
+                        *v = f(x, w);
+                    }
+                }
             }
             for ax in (0..r - 1).rev() {
                 index[ax] += 1;
@@ -99,15 +132,6 @@ impl Broadcast {
                 index[ax] = 0;
             }
         }
-        Ok(())
-    }
-}
-
-/// `row[i] = f(i)`.
-#[inline(always)]
-fn each(row: &mut [f32], f: impl Fn(usize) -> f32) {
-    for (i, v) in row.iter_mut().enumerate() {
-        *v = f(i);
     }
 }
 
