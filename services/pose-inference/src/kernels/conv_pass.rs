@@ -4,9 +4,8 @@
 //! channels: the conv in the 1x1 conv's 16-bit integers. Done with the 1x1 convs, before
 //! tract's optimisation turns the conv into its own im2col and matrix product.
 //!
-//! The input's affine scaling before the conv (by-scalar `Mul`, `Add`, `Sub` and `Div`, each
-//! the only reader of the one before) and a `Cast` of an `i32` image to f32 before that go
-//! into the conv too: the weights take the scale, the bias the offset, and the patches take
+//! The input's affine scaling before the conv (a chain of by-scalar `Mul`, `Add`, `Sub` and
+//! `Div`) and a `Cast` of an `i32` image to f32 before that go into the conv too: the weights take the scale, the bias the offset, and the patches take
 //! the input as it was, with the value the scaling maps to 0 in the padding. MoveNet's input
 //! (`x * 0.00784302 - 1` of an `i32` image) then goes into the conv's integers unconverted.
 
