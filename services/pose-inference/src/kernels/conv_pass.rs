@@ -77,10 +77,10 @@ struct Scaled {
     b: f32,
 }
 
-/// The scaling and cast before `input` (a conv's), walked back from it; `a = 1, b = 0` and
-/// `input` itself when there are none. The ops walked past stay in the graph for any other
-/// reader (MoveNet has none, so they go).
-fn scaled_input(model: &TypedModel, input: OutletId) -> Scaled {
+/// The scaling and cast before `input` (a conv's), walked back from it: `None` when there are
+/// none, or when the scaling is not one to fold (its scale 0, or either part not finite). The
+/// ops walked past stay in the graph for any other reader (MoveNet has none, so they go).
+fn scaled_input(model: &TypedModel, input: OutletId) -> Option<Scaled> {
     let (mut at, mut a, mut b) = (input, 1.0f32, 0.0f32);
     // `input = a t + b`, `t` the output of the node at `at`
     loop {
@@ -89,12 +89,12 @@ fn scaled_input(model: &TypedModel, input: OutletId) -> Scaled {
             let prev = node.inputs[0];
             let from = model.outlet_fact(prev).map(|f| f.datum_type);
             if cast.to == f32::datum_type() && from.ok() == Some(i32::datum_type()) {
-                return Scaled {
+                return Some(Scaled {
                     source: prev,
                     integer: true,
                     a,
                     b,
-                };
+                });
             }
             break;
         }
@@ -134,14 +134,18 @@ fn scaled_input(model: &TypedModel, input: OutletId) -> Scaled {
         } else {
             break;
         };
+        // once not foldable, no later step makes it so
+        if na == 0.0 || !na.is_finite() || !nb.is_finite() {
+            return None;
+        }
         (at, a, b) = (prev, na, nb);
     }
-    Scaled {
+    (at != input).then_some(Scaled {
         source: at,
         integer: false,
         a,
         b,
-    }
+    })
 }
 
 /// Returns the convs replaced, and how many of them took their input's scaling.
@@ -157,40 +161,31 @@ pub(super) fn replace_convs(model: &mut TypedModel) -> TractResult<(usize, usize
             Some((clamp, last)) => (Some(clamp), last),
             None => (None, id),
         };
-        let scaled = scaled_input(model, node.inputs[0]);
-        let source_ok = model
-            .outlet_fact(scaled.source)?
-            .shape
-            .as_concrete()
-            .is_some_and(|s| {
-                Im2col3x3::new(t.geometry)
-                    .and_then(|p| p.output_shape(s))
-                    .is_ok()
-            });
-        let folds = source_ok
-            && scaled.a != 0.0
-            && scaled.a.is_finite()
-            && scaled.b.is_finite()
-            && scaled.source != node.inputs[0];
-        let scaled = if folds {
-            scaled
-        } else {
-            Scaled {
-                source: node.inputs[0],
-                integer: false,
-                a: 1.0,
-                b: 0.0,
-            }
+        // the scaling's source must be an input the patches take (a by-scalar op of a higher
+        // rank adds axes)
+        let takes = |s: &Scaled| {
+            model
+                .outlet_fact(s.source)
+                .ok()
+                .and_then(|f| f.shape.as_concrete())
+                .is_some_and(|shape| {
+                    Im2col3x3::new(t.geometry)
+                        .and_then(|p| p.output_shape(shape))
+                        .is_ok()
+                })
         };
+        let scaled = scaled_input(model, node.inputs[0]).filter(takes);
+        let folds = scaled.is_some();
+        let (source, integer, a, b) = scaled.map_or((node.inputs[0], false, 1.0, 0.0), |s| {
+            (s.source, s.integer, s.a, s.b)
+        });
         // conv(a x + b) with 0 in the padding = conv'(x) with -b / a in the padding:
         // weights a w, bias + b sum(w)
-        let (a, b) = (scaled.a, scaled.b);
         for (oc, row) in t.weights.chunks_exact_mut(9 * c).enumerate() {
             t.bias[oc] += b * row.iter().sum::<f32>();
             row.iter_mut().for_each(|w| *w *= a);
         }
-        let patches =
-            Im2col3x3::new(t.geometry)?.with_input(scaled.integer, vec![0.0 - b / a; c])?;
+        let patches = Im2col3x3::new(t.geometry)?.with_input(integer, vec![0.0 - b / a; c])?;
         let conv = Pointwise::new(9 * c, o, &t.weights, &t.bias, false, clamp)?
             .with_layout(true, true, true);
         // the conv's own output shape, as the two ops compute it ([1, oh, ow, o])
@@ -200,7 +195,7 @@ pub(super) fn replace_convs(model: &mut TypedModel) -> TractResult<(usize, usize
         }
         let name = node.name.clone();
         let mut patch = TypedModelPatch::default();
-        let x = patch.tap_model(model, scaled.source)?;
+        let x = patch.tap_model(model, source)?;
         let p = patch.wire_node(format!("{name}.patches"), patches, &[x])?;
         let y = patch.wire_node(&name, conv, &p)?;
         patch.shunt_outside(model, OutletId::new(last, 0), y[0])?;
