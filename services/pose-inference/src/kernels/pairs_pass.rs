@@ -23,6 +23,12 @@ use super::pointwise_pass::sole_consumer;
 /// (`scripts/nao-check.sh --cost`).
 pub const PAIRS_ENV: &str = "REFSENSE_PAIRS";
 
+/// An op that can write its 1x1 conv's integers.
+enum Writer<'m> {
+    Depthwise(&'m Depthwise3x3),
+    Patches(&'m Im2col3x3),
+}
+
 /// Returns how many depthwise convs and patches now write their 1x1 conv's integers.
 pub(super) fn fuse_pairs(model: &mut TypedModel) -> TractResult<usize> {
     match std::env::var(PAIRS_ENV).as_deref().unwrap_or("auto") {
@@ -33,37 +39,33 @@ pub(super) fn fuse_pairs(model: &mut TypedModel) -> TractResult<usize> {
     let mut n = 0;
     for id in model.eval_order()? {
         let node = model.node(id);
-        if !node.op_is::<Depthwise3x3>() && !node.op_is::<Im2col3x3>() {
-            continue;
-        }
+        let writer = match (node.op_as::<Depthwise3x3>(), node.op_as::<Im2col3x3>()) {
+            (Some(dw), _)
+                if dw.geometry.layout == Layout::Chw
+                    && dw.pairs.is_none()
+                    && dw
+                        .clamp
+                        .is_some_and(|(lo, hi)| 0.0 <= lo && lo < hi && hi.is_finite()) =>
+            {
+                Writer::Depthwise(dw)
+            }
+            (_, Some(patches)) if patches.pairs.is_none() => Writer::Patches(patches),
+            _ => continue,
+        };
         let Some((conv, 0)) = sole_consumer(model, OutletId::new(id, 0)) else {
             continue;
         };
         let Some(pw) = conv.op_as::<Pointwise>() else {
             continue;
         };
-        if pw.pairs_input.is_some() {
+        // a depthwise conv's 1x1 conv reads CHW planes, the patches' one channels last
+        let patches_read = matches!(writer, Writer::Patches(_));
+        if pw.pairs_input.is_some() || pw.input_channels_last != patches_read {
             continue;
         }
-        let writer: Box<dyn TypedOp> = if let Some(dw) = node.op_as::<Depthwise3x3>() {
-            let clamped = dw
-                .clamp
-                .is_some_and(|(lo, hi)| 0.0 <= lo && lo < hi && hi.is_finite());
-            if dw.geometry.layout != Layout::Chw
-                || dw.pairs.is_some()
-                || !clamped
-                || pw.input_channels_last
-            {
-                continue;
-            }
-            Box::new(dw.clone().writing_pairs(pw.x_levels)?)
-        } else if let Some(patches) = node.op_as::<Im2col3x3>() {
-            if patches.pairs.is_some() || !pw.input_channels_last {
-                continue;
-            }
-            Box::new(patches.clone().writing_pairs(pw.x_levels)?)
-        } else {
-            continue;
+        let writer: Box<dyn TypedOp> = match writer {
+            Writer::Depthwise(dw) => Box::new(dw.clone().writing_pairs(pw.x_levels)?),
+            Writer::Patches(patches) => Box::new(patches.clone().writing_pairs(pw.x_levels)?),
         };
         let shape = model.outlet_fact(OutletId::new(id, 0))?.shape.as_concrete();
         let Some(shape) = shape.map(<[usize]>::to_vec) else {
