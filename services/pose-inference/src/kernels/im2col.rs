@@ -257,14 +257,15 @@ impl Im2col3x3 {
                     continue;
                 }
                 let (a, b) = (offset(even), (odd < k).then(|| offset(odd)));
-                let step = s * c;
+                // from one output pixel's patch to the next's
+                let next = s * c;
                 for (oy, out) in row.chunks_exact_mut(ow).enumerate() {
                     let base = oy * s * pw * c;
                     // the furthest value the row reads
-                    let last = base + (ow - 1) * step + a.max(b.unwrap_or(0));
+                    let last = base + (ow - 1) * next + a.max(b.unwrap_or(0));
                     assert!(last < q.len());
                     let plane = q[base..].as_ptr();
-                    // SAFETY: every read is of the value at `base + ox * step + a` or `+ b`,
+                    // SAFETY: every read is of the value at `base + ox * next + a` or `+ b`,
                     // ox < ow, at most `last`, inside `q` (checked above); the pair read as
                     // one i32 is the values at `a` and `a + 1 = b`. i16 reads are aligned,
                     // the i32 one unaligned.
@@ -274,13 +275,13 @@ impl Im2col3x3 {
                             Some(b) if b == a + 1 => {
                                 // the two values side by side: one read, the even one low
                                 for (ox, o) in out.iter_mut().enumerate() {
-                                    let at = plane.add(ox * step + a);
+                                    let at = plane.add(ox * next + a);
                                     *o = at.cast::<i32>().read_unaligned();
                                 }
                             }
                             _ => {
                                 for (ox, o) in out.iter_mut().enumerate() {
-                                    let at = plane.add(ox * step);
+                                    let at = plane.add(ox * next);
                                     let lo = *at.add(a) as u16 as u32;
                                     let hi = b.map_or(0, |b| *at.add(b) as u16 as u32);
                                     *o = (lo | hi << 16) as i32;

@@ -22,8 +22,9 @@
 //! A non-finite input makes the whole output NaN (as a NaN would spread through tract's f32
 //! sums); an all-zero input gives the bias.
 //!
-//! Or the input comes as those integers already ([`Pairs`]), written by the clamped depthwise
-//! conv before it ([`super::pairs_pass`]): its step is then the clamp's bound `/ x_levels`.
+//! Or the input comes as those integers already ([`Pairs`]), written by the op before it
+//! ([`super::pairs_pass`]: a clamped depthwise conv, or the first conv's patches), with the
+//! step they were scaled by in their trailer.
 //!
 //! Layout: the input's channels are taken in pairs and interleaved per pixel (`[pair][pixel]
 //! [2]`, the pixels padded to whole blocks of 12, an odd last channel paired with zeros, and
