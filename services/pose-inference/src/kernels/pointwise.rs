@@ -700,10 +700,42 @@ mod sse {
         };
     }
 
+    /// The first channel pair's products as the 12 sums themselves: each output channel's
+    /// weight pair broadcast into its sum, times the pixel vector (2 instructions a product,
+    /// and no zeroing: 24 fewer than [`pair_step!`] from zeroed sums, once a block).
+    macro_rules! first_pair {
+        () => {
+            concat!(
+                "movdqa {x0}, xmmword ptr [{xp}]\n",
+                "movdqa {x1}, xmmword ptr [{xp} + 16]\n",
+                "movdqa {x2}, xmmword ptr [{xp} + 32]\n",
+                first_pair!(@oc "0x00", a00, a01, a02),
+                first_pair!(@oc "0x55", a10, a11, a12),
+                first_pair!(@oc "0xAA", a20, a21, a22),
+                first_pair!(@oc "0xFF", a30, a31, a32),
+                "add {xp}, {stride}\n",
+            )
+        };
+        (@oc $lane:literal, $s0:ident, $s1:ident, $s2:ident) => {
+            concat!(
+                first_pair!(@one $lane, x0, $s0),
+                first_pair!(@one $lane, x1, $s1),
+                first_pair!(@one $lane, x2, $s2),
+            )
+        };
+        (@one $lane:literal, $x:ident, $sum:ident) => {
+            concat!(
+                "pshufd {", stringify!($sum), "}, xmmword ptr [{wp}], ", $lane, "\n",
+                "pmaddwd {", stringify!($sum), "}, {", stringify!($x), "}\n",
+            )
+        };
+    }
+
     /// [`super::block_sums_lanes`] with the 12 sums in registers, two channel pairs per step,
     /// written out (compilers keep the broadcast weights in registers and then copy them, or
     /// spill sums: 0.58 instructions per multiply-add against this loop's 0.40, counted).
-    /// `pmaddwd` adds each pair's two products, as the lane form does, in the same order.
+    /// `pmaddwd` adds each pair's two products, as the lane form does, in the same order. The
+    /// first step starts the sums from the first pair's products ([`first_pair!`]).
     #[inline(always)]
     pub(super) fn block_vectors(x: &Interleaved, w: &[Quad], p: usize) -> Vectors {
         let pairs = w.len();
@@ -714,20 +746,39 @@ mod sse {
         // 16-byte aligned (`Pair16`, `Quad`), as the aligned loads and memory operands need.
         // It writes only its register operands and the flags.
         unsafe {
-            let z = _mm_setzero_si128();
-            let [mut a00, mut a01, mut a02, mut a10, mut a11, mut a12] = [z; 6];
-            let [mut a20, mut a21, mut a22, mut a30, mut a31, mut a32] = [z; 6];
+            let (a00, a01, a02, a10, a11, a12): (
+                __m128i,
+                __m128i,
+                __m128i,
+                __m128i,
+                __m128i,
+                __m128i,
+            );
+            let (a20, a21, a22, a30, a31, a32): (
+                __m128i,
+                __m128i,
+                __m128i,
+                __m128i,
+                __m128i,
+                __m128i,
+            );
             core::arch::asm!(
+                first_pair!(),
+                pair_step!("16"),
+                "add {wp}, 32",
+                "dec {n}",
+                "jz 3f",
                 "2:",
                 pair_step!("0"),
                 pair_step!("16"),
                 "add {wp}, 32",
                 "dec {n}",
                 "jnz 2b",
-                a00 = inout(xmm_reg) a00, a01 = inout(xmm_reg) a01, a02 = inout(xmm_reg) a02,
-                a10 = inout(xmm_reg) a10, a11 = inout(xmm_reg) a11, a12 = inout(xmm_reg) a12,
-                a20 = inout(xmm_reg) a20, a21 = inout(xmm_reg) a21, a22 = inout(xmm_reg) a22,
-                a30 = inout(xmm_reg) a30, a31 = inout(xmm_reg) a31, a32 = inout(xmm_reg) a32,
+                "3:",
+                a00 = out(xmm_reg) a00, a01 = out(xmm_reg) a01, a02 = out(xmm_reg) a02,
+                a10 = out(xmm_reg) a10, a11 = out(xmm_reg) a11, a12 = out(xmm_reg) a12,
+                a20 = out(xmm_reg) a20, a21 = out(xmm_reg) a21, a22 = out(xmm_reg) a22,
+                a30 = out(xmm_reg) a30, a31 = out(xmm_reg) a31, a32 = out(xmm_reg) a32,
                 x0 = out(xmm_reg) _, x1 = out(xmm_reg) _, x2 = out(xmm_reg) _,
                 t = out(xmm_reg) _,
                 xp = inout(reg) x.data.as_ptr().add(p / 4) => _,
