@@ -190,9 +190,9 @@ impl Depthwise3x3 {
         let c = self.geometry.channels;
         let [h, w] = self.geometry.input_hw;
         ensure!(x.len() == c * h * w && y.len() == p.layout.ints());
-        let portable = portable_wanted()?;
-        let seen = SCRATCH
-            .with_borrow_mut(|scratch| dispatch_pairs(&args, p.layout, y, scratch, portable));
+        // one build, the NAO's, whatever the CPU: the pairs feed the integer 1x1 convs, which
+        // only a CPU without FMA runs unless asked to (`Kernels::RefsenseAll`)
+        let seen = SCRATCH.with_borrow_mut(|scratch| chw_pairs(&args, p.layout, y, scratch, true));
         let at = p.layout.ints() - 4;
         y[at..].copy_from_slice(&Pairs::trailer(seen, p.step));
         Ok(())
@@ -272,37 +272,6 @@ unsafe fn dispatch_avx2_fma(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Ve
     run_layout::<true>(a, y, scratch)
 }
 
-/// [`dispatch`] of [`chw_pairs`].
-fn dispatch_pairs(
-    a: &Args,
-    layout: Pairs,
-    y: &mut [i32],
-    scratch: &mut (Vec<f32>, Vec<f32>),
-    portable: bool,
-) -> i32 {
-    #[cfg(target_arch = "x86_64")]
-    if !portable
-        && std::arch::is_x86_feature_detected!("avx2")
-        && std::arch::is_x86_feature_detected!("fma")
-    {
-        // SAFETY: the CPU has AVX2 and FMA.
-        return unsafe { dispatch_pairs_avx2_fma(a, layout, y, scratch) };
-    }
-    let _ = portable; // (the only build elsewhere)
-    chw_pairs::<false>(a, layout, y, scratch, true)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn dispatch_pairs_avx2_fma(
-    a: &Args,
-    layout: Pairs,
-    y: &mut [i32],
-    scratch: &mut (Vec<f32>, Vec<f32>),
-) -> i32 {
-    chw_pairs::<true>(a, layout, y, scratch, true)
-}
-
 #[inline(always)]
 fn run_layout<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>)) {
     match a.g.layout {
@@ -328,7 +297,7 @@ fn zeroed(v: &mut Vec<f32>, len: usize) -> &mut [f32] {
 #[inline(always)]
 fn chw<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f32>)) {
     let plan = ChwPlan::new(a.g);
-    let (phases, flat) = plan.scratch(scratch, 1);
+    let (phases, flat) = plan.scratch(scratch, 1, 1);
     let [oh, ow] = a.g.output_hw;
     for ch in 0..a.g.channels {
         plan.channel::<FMA>(a, ch, phases, flat);
@@ -339,12 +308,15 @@ fn chw<const FMA: bool>(a: &Args, y: &mut [f32], scratch: &mut (Vec<f32>, Vec<f3
     }
 }
 
-/// [`chw`] with the output as a 1x1 conv's integer [`Pairs`] (`a.clamp` the scaled bounds):
-/// two channels' flat outputs, then each output row of both as one `i32` a pixel, 4 pixels a
-/// step on x86-64 (`vectors`; the lane form otherwise and in tests). Writes the rows, not the
-/// trailer; returns every integer ORed together (the trailer's NaN flag).
+/// [`chw`] with the output as a 1x1 conv's integer [`Pairs`] (`a.clamp` the scaled bounds),
+/// two channels at a time, one `i32` a pixel. The lane form (in tests; on other targets):
+/// both channels' flat outputs, then each output row of both paired ([`pair_row`]). On x86-64
+/// (`vectors`) for two channels of outputs at least 4 wide, both channels' taps are summed,
+/// clamped and paired 4 pixels a step straight from their phase planes ([`pair_rows_sse`]): the same
+/// operations in the same order, with no flat plane between. Writes the rows, not the trailer;
+/// returns every integer ORed together (the trailer's NaN flag).
 #[inline(always)]
-fn chw_pairs<const FMA: bool>(
+fn chw_pairs(
     a: &Args,
     layout: Pairs,
     y: &mut [i32],
@@ -352,7 +324,8 @@ fn chw_pairs<const FMA: bool>(
     vectors: bool,
 ) -> i32 {
     let plan = ChwPlan::new(a.g);
-    let (phases, flats) = plan.scratch(scratch, 2);
+    let (phases, flats) = plan.scratch(scratch, 2, 2);
+    let (even_phases, odd_phases) = phases.split_at_mut(phases.len() / 2);
     let (c, [oh, ow]) = (a.g.channels, a.g.output_hw);
     let (lo, hi) = a.clamp.expect("integer pairs come from a clamped conv");
     assert!(y.len() == layout.ints() && layout.padded >= oh * ow);
@@ -365,23 +338,213 @@ fn chw_pairs<const FMA: bool>(
             row.fill(0);
             continue;
         }
+        let (plane, past) = row.split_at_mut(oh * ow);
+        past.fill(0);
+        let has_odd = ch + 1 < c;
+        #[cfg(target_arch = "x86_64")]
+        if vectors && ow >= 4 && has_odd {
+            plan.fill(a, ch, even_phases);
+            plan.fill(a, ch + 1, odd_phases);
+            let (even, odd) = (
+                plan.taps(a, ch, even_phases),
+                plan.taps(a, ch + 1, odd_phases),
+            );
+            seen |= pair_rows_sse(&plan, &even, &odd, lo, hi, plane);
+            continue;
+        }
         let (even, odd) = flats.split_at_mut(plan.n);
-        plan.channel::<FMA>(a, ch, phases, even);
-        let odd = if ch + 1 < c {
-            plan.channel::<FMA>(a, ch + 1, phases, odd);
+        plan.channel::<false>(a, ch, even_phases, even);
+        let odd = if has_odd {
+            plan.channel::<false>(a, ch + 1, odd_phases, odd);
             Some(&*odd)
         } else {
             None
         };
-        let (plane, past) = row.split_at_mut(oh * ow);
         for (oy, dst) in plane.chunks_exact_mut(ow).enumerate() {
             let at = oy * plan.qw;
             let (e, o) = (&even[at..][..ow], odd.map(|o| &o[at..][..ow]));
             seen |= pair_row(e, o, lo, hi, dst, vectors);
         }
-        past.fill(0);
     }
     seen
+}
+
+/// One channel's sums as [`ChwPlan::channel`] forms them: its phase planes, 9 weights and bias.
+struct Taps<'a> {
+    phases: &'a [f32],
+    k: [f32; 9],
+    b: f32,
+}
+
+/// [`Taps`]'s weights and bias each in the 4 lanes of an aligned vector (the sum loop's
+/// `mulps` and `movaps` take them from memory: 18 weights do not fit in the registers).
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+#[repr(C, align(16))]
+struct Splats([[f32; 4]; 10]);
+
+#[cfg(target_arch = "x86_64")]
+impl Splats {
+    fn of(t: &Taps) -> Splats {
+        Splats(core::array::from_fn(|i| {
+            [if i < 9 { t.k[i] } else { t.b }; 4]
+        }))
+    }
+}
+
+/// One channel's 4 sums in `$acc` from its bias: for each of the 9 taps in order, the 4
+/// inputs at `[$p $tap]` (unaligned) times the tap's weight, added: `acc + k * x` as
+/// [`ChwPlan::channel`] without FMA.
+#[cfg(target_arch = "x86_64")]
+macro_rules! channel_sums {
+    ($acc:literal, $p:literal, $k:literal, [$t0:literal, $t1:literal, $t2:literal, $t3:literal,
+        $t4:literal, $t5:literal, $t6:literal, $t7:literal, $t8:literal]) => {
+        concat!(
+            "movaps ", $acc, ", xmmword ptr [", $k, " + 144]\n",
+            channel_sums!(@tap $acc, $p, $k, $t0, "0"),
+            channel_sums!(@tap $acc, $p, $k, $t1, "16"),
+            channel_sums!(@tap $acc, $p, $k, $t2, "32"),
+            channel_sums!(@tap $acc, $p, $k, $t3, "48"),
+            channel_sums!(@tap $acc, $p, $k, $t4, "64"),
+            channel_sums!(@tap $acc, $p, $k, $t5, "80"),
+            channel_sums!(@tap $acc, $p, $k, $t6, "96"),
+            channel_sums!(@tap $acc, $p, $k, $t7, "112"),
+            channel_sums!(@tap $acc, $p, $k, $t8, "128"),
+        )
+    };
+    (@tap $acc:literal, $p:literal, $k:literal, $tap:literal, $w:literal) => {
+        concat!(
+            "movups {x}, xmmword ptr [", $p, $tap, "]\n",
+            "mulps {x}, xmmword ptr [", $k, " + ", $w, "]\n",
+            "addps ", $acc, ", {x}\n",
+        )
+    };
+}
+
+/// `{n}` steps of [`pair_rows_sse`] (`{n} > 0`), the taps at `$taps` from each channel's
+/// pointer: both channels' sums, each clamped (`max(lo, v)`, then `min(hi, .)`, as
+/// `_mm_max_ps(lo, v)` and `_mm_min_ps(hi, .)`: a NaN stays NaN), rounded (`cvtps2dq`),
+/// ORed into `seen` and paired (`even | odd << 16`); then every pointer 4 values on.
+#[cfg(target_arch = "x86_64")]
+macro_rules! pair_steps {
+    ($taps:tt) => {
+        concat!(
+            "2:\n",
+            channel_sums!("{ae}", "{pe}", "{ke}", $taps),
+            channel_sums!("{ao}", "{po}", "{ko}", $taps),
+            "movaps {x}, {lo}\n",
+            "maxps {x}, {ae}\n",
+            "movaps {ae}, {hi}\n",
+            "minps {ae}, {x}\n",
+            "movaps {x}, {lo}\n",
+            "maxps {x}, {ao}\n",
+            "movaps {ao}, {hi}\n",
+            "minps {ao}, {x}\n",
+            "cvtps2dq {ae}, {ae}\n",
+            "cvtps2dq {ao}, {ao}\n",
+            "por {seen}, {ae}\n",
+            "por {seen}, {ao}\n",
+            "pslld {ao}, 16\n",
+            "por {ao}, {ae}\n",
+            "movdqu xmmword ptr [{dst}], {ao}\n",
+            "add {pe}, 16\n",
+            "add {po}, 16\n",
+            "add {dst}, 16\n",
+            "dec {n}\n",
+            "jnz 2b\n",
+        )
+    };
+}
+
+/// [`chw_pairs`]'s rows on x86-64 for two channels, outputs at least 4 wide: 4 pixels a step,
+/// each channel's sum from its bias over the 9 taps in order (`acc + k * x`, as
+/// [`ChwPlan::channel`] without FMA), then clamped, rounded and paired as [`pair_row_sse`]
+/// does; the last step of a row on its last 4 pixels. Written out: the compiler's form kept
+/// 18 tap pointers and spilled them at every row. The taps' offsets are the plan's (checked),
+/// as registers and displacements for the stride.
+#[cfg(target_arch = "x86_64")]
+fn pair_rows_sse(
+    plan: &ChwPlan,
+    even: &Taps,
+    odd: &Taps,
+    lo: f32,
+    hi: f32,
+    dst: &mut [i32],
+) -> i32 {
+    use core::arch::x86_64::*;
+    let ([oh, ow], qw, n, len) = (plan.g.output_hw, plan.qw, plan.n, plan.phase_len);
+    assert!(ow >= 4 && dst.len() == oh * ow && n == (oh - 1) * qw + ow);
+    for taps in [even, odd] {
+        assert!(plan.offsets.iter().all(|&o| o + n <= taps.phases.len()));
+    }
+    let stride = plan.g.stride;
+    let offsets = match stride {
+        1 => core::array::from_fn(|t| (t / 3) * qw + t % 3),
+        _ => [
+            0,
+            len,
+            1,
+            2 * len,
+            3 * len,
+            2 * len + 1,
+            qw,
+            len + qw,
+            qw + 1,
+        ],
+    };
+    assert!(stride <= 2 && plan.offsets == offsets, "{:?}", plan.offsets);
+    let (ke, ko) = (Splats::of(even), Splats::of(odd));
+    let f = size_of::<f32>();
+    // SAFETY: SSE2 is baseline on x86-64. A step at flat index `i = oy qw + ox`, `ox <= ow -
+    // 4`, reads each tap's 4 values at `offsets[t] + i`, below `offsets[t] + n` (`i + 4 <=
+    // n`), inside the phases (checked above, and the offsets are the plan's); it writes 4
+    // integers of `dst` from `oy ow + ox`, inside `dst`; the weights are `Splats`, aligned
+    // as `mulps` and `movaps` need. The loops write only their register operands and flags.
+    unsafe {
+        let (vlo, vhi) = (_mm_set1_ps(lo), _mm_set1_ps(hi));
+        let mut seen = _mm_setzero_si128();
+        let mut steps = |i: usize, at: usize, count: usize| {
+            let (pe, po) = (even.phases.as_ptr().add(i), odd.phases.as_ptr().add(i));
+            let d = dst.as_mut_ptr().add(at);
+            if stride == 1 {
+                core::arch::asm!(
+                    pair_steps!(["", " + 4", " + 8", " + {r1}", " + {r1} + 4", " + {r1} + 8",
+                        " + {r2}", " + {r2} + 4", " + {r2} + 8"]),
+                    pe = inout(reg) pe => _, po = inout(reg) po => _,
+                    dst = inout(reg) d => _, n = inout(reg) count => _,
+                    ke = in(reg) &ke, ko = in(reg) &ko,
+                    r1 = in(reg) qw * f, r2 = in(reg) 2 * qw * f,
+                    lo = in(xmm_reg) vlo, hi = in(xmm_reg) vhi, seen = inout(xmm_reg) seen,
+                    ae = out(xmm_reg) _, ao = out(xmm_reg) _, x = out(xmm_reg) _,
+                    options(nostack),
+                );
+            } else {
+                core::arch::asm!(
+                    pair_steps!(["", " + {l1}", " + 4", " + {l2}", " + {l3}", " + {l2} + 4",
+                        " + {q}", " + {lq}", " + {q} + 4"]),
+                    pe = inout(reg) pe => _, po = inout(reg) po => _,
+                    dst = inout(reg) d => _, n = inout(reg) count => _,
+                    ke = in(reg) &ke, ko = in(reg) &ko,
+                    l1 = in(reg) len * f, l2 = in(reg) 2 * len * f, l3 = in(reg) 3 * len * f,
+                    q = in(reg) qw * f, lq = in(reg) (len + qw) * f,
+                    lo = in(xmm_reg) vlo, hi = in(xmm_reg) vhi, seen = inout(xmm_reg) seen,
+                    ae = out(xmm_reg) _, ao = out(xmm_reg) _, x = out(xmm_reg) _,
+                    options(nostack),
+                );
+            }
+        };
+        // the whole steps of a row while 4 pixels remain past them, then its last 4
+        let whole = (ow - 1) / 4;
+        for oy in 0..oh {
+            if whole > 0 {
+                steps(oy * qw, oy * ow, whole);
+            }
+            steps(oy * qw + ow - 4, oy * ow + ow - 4, 1);
+        }
+        let mut lanes = [0i32; 4];
+        _mm_storeu_si128(lanes.as_mut_ptr().cast(), seen);
+        lanes[0] | lanes[1] | lanes[2] | lanes[3]
+    }
 }
 
 /// One output row of two channels (`odd` `None`: zeros) into `dst`, a pixel's pair an `i32`:
@@ -490,15 +653,16 @@ impl<'g> ChwPlan<'g> {
         }
     }
 
-    /// The zeroed phase planes and `flats` flat output planes (every element of those is
-    /// written before it is read: sized, not zeroed).
+    /// `sets` sets of zeroed phase planes (one a channel) and `flats` flat output planes
+    /// (every element of those is written before it is read: sized, not zeroed).
     fn scratch<'s>(
         &self,
         scratch: &'s mut (Vec<f32>, Vec<f32>),
+        sets: usize,
         flats: usize,
     ) -> (&'s mut [f32], &'s mut [f32]) {
         let s = self.g.stride;
-        let phases = zeroed(&mut scratch.0, s * s * self.phase_len);
+        let phases = zeroed(&mut scratch.0, sets * s * s * self.phase_len);
         let len = flats * self.n;
         scratch.1.resize(scratch.1.len().max(len), 0.0);
         (phases, &mut scratch.1[..len])
@@ -510,8 +674,49 @@ impl<'g> ChwPlan<'g> {
     /// computed and dropped by the caller.
     #[inline(always)]
     fn channel<const FMA: bool>(&self, a: &Args, ch: usize, phases: &mut [f32], flat: &mut [f32]) {
+        self.fill(a, ch, phases);
+        let Taps { phases, k, b } = self.taps(a, ch, phases);
+        let n = self.n;
+        let tap = |t: usize| &phases[self.offsets[t]..][..n];
+        // a plain array, not `array::from_fn`: that one is left out of line here, ~100
+        // instructions for each of the ~7,000 channels of a MoveNet frame
+        let taps = [
+            tap(0),
+            tap(1),
+            tap(2),
+            tap(3),
+            tap(4),
+            tap(5),
+            tap(6),
+            tap(7),
+            tap(8),
+        ];
+        let flat = &mut flat[..n];
+        for i in 0..n {
+            let mut acc = b;
+            for t in 0..9 {
+                acc = madd::<FMA>(k[t], taps[t][i], acc);
+            }
+            flat[i] = acc;
+        }
+    }
+
+    /// Channel `ch`'s weights and bias over its phase planes.
+    #[inline(always)]
+    fn taps<'p>(&self, a: &Args, ch: usize, phases: &'p [f32]) -> Taps<'p> {
+        Taps {
+            phases,
+            k: a.kernel[ch * 9..][..9].try_into().unwrap(),
+            b: a.bias[ch],
+        }
+    }
+
+    /// Channel `ch`'s input into its phase planes (the padding is never written, so it stays
+    /// zero for the next channel).
+    #[inline(always)]
+    fn fill(&self, a: &Args, ch: usize, phases: &mut [f32]) {
         let g = self.g;
-        let (s, qw, phase_len, n) = (g.stride, self.qw, self.phase_len, self.n);
+        let (s, qw, phase_len) = (g.stride, self.qw, self.phase_len);
         let [h, w] = g.input_hw;
         let [pt, pl] = g.pad_before;
         let src = &a.x[ch * h * w..][..h * w];
@@ -536,31 +741,6 @@ impl<'g> ChwPlan<'g> {
                     even[j + pairs] = row[row.len() - 1];
                 }
             }
-        }
-        // the padding is never written, so it stays zero for the next channel
-        let k: [f32; 9] = a.kernel[ch * 9..][..9].try_into().unwrap();
-        // a plain array, not `array::from_fn`: that one is left out of line here, ~100
-        // instructions for each of the ~7,000 channels of a MoveNet frame
-        let tap = |t: usize| &phases[self.offsets[t]..][..n];
-        let taps = [
-            tap(0),
-            tap(1),
-            tap(2),
-            tap(3),
-            tap(4),
-            tap(5),
-            tap(6),
-            tap(7),
-            tap(8),
-        ];
-        let b = a.bias[ch];
-        let flat = &mut flat[..n];
-        for i in 0..n {
-            let mut acc = b;
-            for t in 0..9 {
-                acc = madd::<FMA>(k[t], taps[t][i], acc);
-            }
-            flat[i] = acc;
         }
     }
 }
@@ -1036,11 +1216,9 @@ mod tests {
                         };
                         let mut scratch = (vec![7.0; 3], vec![-1.0; 5]);
                         let mut lanes = vec![-1; p.layout.ints()];
-                        let seen =
-                            chw_pairs::<false>(&args, p.layout, &mut lanes, &mut scratch, false);
+                        let seen = chw_pairs(&args, p.layout, &mut lanes, &mut scratch, false);
                         let mut sse = vec![-1; p.layout.ints()];
-                        let sse_seen =
-                            chw_pairs::<false>(&args, p.layout, &mut sse, &mut scratch, true);
+                        let sse_seen = chw_pairs(&args, p.layout, &mut sse, &mut scratch, true);
                         assert_eq!((sse, sse_seen), (lanes.clone(), seen), "{g:?}");
                         assert!(seen >= 0, "{g:?}: the NaN flag {seen:#x}");
                         let [oh, ow] = g.output_hw;
