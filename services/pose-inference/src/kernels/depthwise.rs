@@ -720,28 +720,63 @@ impl<'g> ChwPlan<'g> {
         let [h, w] = g.input_hw;
         let [pt, pl] = g.pad_before;
         let src = &a.x[ch * h * w..][..h * w];
+        if s == 1 {
+            copy_rows(src, w, &mut phases[pt * qw + pl..], qw);
+            return;
+        }
         for r in 0..h {
             let pr = r + pt;
             let row = &src[r * w..][..w];
-            if s == 1 {
-                phases[pr * qw + pl..][..w].copy_from_slice(row);
-            } else {
-                // padded column pc goes to phase pc % 2, column pc / 2
-                let base = (pr % 2) * 2 * phase_len + (pr / 2) * qw;
-                let (even, odd) = phases[base..].split_at_mut(phase_len);
-                let (mut row, mut j) = (row, pl / 2);
-                if pl % 2 == 1 {
-                    odd[j] = row[0];
-                    row = &row[1..];
-                    j += 1;
-                }
-                let pairs = row.len() / 2;
-                split_pairs(row, &mut even[j..][..pairs], &mut odd[j..][..pairs]);
-                if row.len() % 2 == 1 {
-                    even[j + pairs] = row[row.len() - 1];
-                }
+            // padded column pc goes to phase pc % 2, column pc / 2
+            let base = (pr % 2) * 2 * phase_len + (pr / 2) * qw;
+            let (even, odd) = phases[base..].split_at_mut(phase_len);
+            let (mut row, mut j) = (row, pl / 2);
+            if pl % 2 == 1 {
+                odd[j] = row[0];
+                row = &row[1..];
+                j += 1;
+            }
+            let pairs = row.len() / 2;
+            split_pairs(row, &mut even[j..][..pairs], &mut odd[j..][..pairs]);
+            if row.len() % 2 == 1 {
+                even[j + pairs] = row[row.len() - 1];
             }
         }
+    }
+}
+
+/// The rows of `src` (`w` values each) into `dst`, one every `stride` values. On x86-64, for
+/// rows of at least 4, 4 values a step and the row's last 4 (overlapping the step before when
+/// `w` is not a multiple of 4), all rows in one loop: a `copy_from_slice` a row cost a libc
+/// call and its checks, ~60 instructions for MoveNet's rows of 6 to 96 values.
+#[inline(always)]
+fn copy_rows(src: &[f32], w: usize, dst: &mut [f32], stride: usize) {
+    let h = src.len() / w;
+    assert!(src.len() == h * w && stride >= w && (h == 0 || (h - 1) * stride + w <= dst.len()));
+    #[cfg(target_arch = "x86_64")]
+    if w >= 4 {
+        use core::arch::x86_64::*;
+        // SAFETY: SSE is baseline on x86-64; a step reads 4 values of row `r` of `src` from
+        // `i <= w - 4` and writes them to `r stride + i`, inside `dst` (checked above).
+        unsafe {
+            let (from, to) = (src.as_ptr(), dst.as_mut_ptr());
+            let copy = |r: usize, i: usize| {
+                let v = _mm_loadu_ps(from.add(r * w + i));
+                _mm_storeu_ps(to.add(r * stride + i), v);
+            };
+            for r in 0..h {
+                let mut i = 0;
+                while i + 4 < w {
+                    copy(r, i);
+                    i += 4;
+                }
+                copy(r, w - 4);
+            }
+        }
+        return;
+    }
+    for (r, row) in src.chunks_exact(w).enumerate() {
+        dst[r * stride..][..w].copy_from_slice(row);
     }
 }
 
