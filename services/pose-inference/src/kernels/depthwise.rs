@@ -724,24 +724,7 @@ impl<'g> ChwPlan<'g> {
             copy_rows(src, w, &mut phases[pt * qw + pl..], qw);
             return;
         }
-        for r in 0..h {
-            let pr = r + pt;
-            let row = &src[r * w..][..w];
-            // padded column pc goes to phase pc % 2, column pc / 2
-            let base = (pr % 2) * 2 * phase_len + (pr / 2) * qw;
-            let (even, odd) = phases[base..].split_at_mut(phase_len);
-            let (mut row, mut j) = (row, pl / 2);
-            if pl % 2 == 1 {
-                odd[j] = row[0];
-                row = &row[1..];
-                j += 1;
-            }
-            let pairs = row.len() / 2;
-            split_pairs(row, &mut even[j..][..pairs], &mut odd[j..][..pairs]);
-            if row.len() % 2 == 1 {
-                even[j + pairs] = row[row.len() - 1];
-            }
-        }
+        split_rows(src, w, pt, pl, phases, qw, phase_len);
     }
 }
 
@@ -780,39 +763,60 @@ fn copy_rows(src: &[f32], w: usize, dst: &mut [f32], stride: usize) {
     }
 }
 
-/// A row's values at even and odd positions, apart: `even[i] = row[2 i]`, `odd[i] = row[2 i +
-/// 1]`. 8 values a step on x86-64 (two loads, two `shufps`), the rest one pair at a time.
+/// Stride 2: the rows of `src` (`w` values each, `pt` rows and `pl` columns of padding before)
+/// into the padded plane's four phases, `phase_len` values each, `qw` a row: padded row `pr`,
+/// column `pc` goes to phase `(pr % 2) * 2 + pc % 2`, row `pr / 2`, column `pc / 2`. So a row's
+/// values at even positions `2 j` go to one phase at column `(pl / 2) + j` (phase `pl % 2` of
+/// its row's pair) and those at odd positions `2 j + 1` to the other at `(pl + 1) / 2 + j`.
+/// On x86-64 8 values a step (two loads, two `shufps`), the rest one at a time; the bounds
+/// checked once a row.
 #[inline(always)]
-fn split_pairs(row: &[f32], even: &mut [f32], odd: &mut [f32]) {
-    let pairs = even.len();
-    assert!(odd.len() == pairs && row.len() >= 2 * pairs);
-    #[cfg(target_arch = "x86_64")]
-    let done = {
-        use core::arch::x86_64::*;
-        let n = pairs / 4 * 4;
-        // SAFETY: SSE is baseline on x86-64; the loads read `row` below `2 n`, the stores
-        // write `even` and `odd` below `n` (checked above).
-        unsafe {
-            for i in (0..n).step_by(4) {
-                let lo = _mm_loadu_ps(row.as_ptr().add(2 * i));
-                let hi = _mm_loadu_ps(row.as_ptr().add(2 * i + 4));
-                _mm_storeu_ps(
-                    even.as_mut_ptr().add(i),
-                    _mm_shuffle_ps::<0b10_00_10_00>(lo, hi),
-                );
-                _mm_storeu_ps(
-                    odd.as_mut_ptr().add(i),
-                    _mm_shuffle_ps::<0b11_01_11_01>(lo, hi),
-                );
+fn split_rows(
+    src: &[f32],
+    w: usize,
+    pt: usize,
+    pl: usize,
+    phases: &mut [f32],
+    qw: usize,
+    phase_len: usize,
+) {
+    let h = src.len() / w;
+    assert!(src.len() == h * w);
+    let (evens, odds) = (w.div_ceil(2), w / 2);
+    let (a0, b0) = (pl / 2, pl.div_ceil(2));
+    assert!(a0 + evens <= qw && b0 + odds <= qw);
+    for (r, row) in src.chunks_exact(w).enumerate() {
+        let pr = r + pt;
+        let base = (pr % 2) * 2 * phase_len + (pr / 2) * qw;
+        let (first, second) = (base, base + phase_len);
+        let (to_even, to_odd) = if pl.is_multiple_of(2) {
+            (first + a0, second + b0)
+        } else {
+            (second + a0, first + b0)
+        };
+        assert!(to_even + evens <= phases.len() && to_odd + odds <= phases.len());
+        let mut j = 0;
+        #[cfg(target_arch = "x86_64")]
+        {
+            use core::arch::x86_64::*;
+            // SAFETY: SSE is baseline on x86-64; a step reads `row` below `2 j + 8 <= w` and
+            // writes 4 values from `to_even + j` and from `to_odd + j`, `j + 4 <= odds <=
+            // evens`, inside `phases` (checked above).
+            unsafe {
+                let (from, to) = (row.as_ptr(), phases.as_mut_ptr());
+                while 2 * j + 8 <= w {
+                    let lo = _mm_loadu_ps(from.add(2 * j));
+                    let hi = _mm_loadu_ps(from.add(2 * j + 4));
+                    _mm_storeu_ps(to.add(to_even + j), _mm_shuffle_ps::<0b10_00_10_00>(lo, hi));
+                    _mm_storeu_ps(to.add(to_odd + j), _mm_shuffle_ps::<0b11_01_11_01>(lo, hi));
+                    j += 4;
+                }
             }
         }
-        n
-    };
-    #[cfg(not(target_arch = "x86_64"))]
-    let done = 0;
-    for i in done..pairs {
-        even[i] = row[2 * i];
-        odd[i] = row[2 * i + 1];
+        for i in 2 * j..w {
+            let at = if i.is_multiple_of(2) { to_even } else { to_odd };
+            phases[at + i / 2] = row[i];
+        }
     }
 }
 
