@@ -660,41 +660,34 @@ mod sse {
     /// A block's sums in registers: `[output channel][4 pixels]`.
     pub(super) type Vectors = [[__m128i; PX / 4]; OC];
 
-    /// One channel pair's products added to the 12 sums (`a{oc}{vector}`): the three pixel
-    /// vectors loaded, each output channel's weight pair broadcast from the block's weights at
-    /// byte offset `$w` (one `pshufd` per product: it is the copy `pmaddwd`'s destructive form
-    /// needs, so 3 instructions per 8 multiply-adds), the last channel's products taken in the
-    /// pixel vectors themselves; then the pixels' pointer to the next pair.
+    /// One channel pair's products added to the 12 sums (`a{oc}{vector}`): for each output
+    /// channel and pixel vector, the channel's weight pair broadcast from the block's weights
+    /// at byte offset `$w` (`pshufd`: it is the copy `pmaddwd`'s destructive form needs),
+    /// multiplied with the pixel vector where it is in memory (aligned), added: 3 instructions
+    /// per 8 multiply-adds and no loads of their own (loading the 3 vectors into registers
+    /// first cost one instruction more a pair, counted); then the pixels' pointer to the next
+    /// pair.
     macro_rules! pair_step {
         ($w:literal) => {
             concat!(
-                "movdqa {x0}, xmmword ptr [{xp}]\n",
-                "movdqa {x1}, xmmword ptr [{xp} + 16]\n",
-                "movdqa {x2}, xmmword ptr [{xp} + 32]\n",
                 pair_step!(@oc $w, "0x00", a00, a01, a02),
                 pair_step!(@oc $w, "0x55", a10, a11, a12),
                 pair_step!(@oc $w, "0xAA", a20, a21, a22),
-                "pshufd {t}, xmmword ptr [{wp} + ", $w, "], 0xFF\n",
-                "pmaddwd {x0}, {t}\n",
-                "paddd {a30}, {x0}\n",
-                "pmaddwd {x1}, {t}\n",
-                "paddd {a31}, {x1}\n",
-                "pmaddwd {x2}, {t}\n",
-                "paddd {a32}, {x2}\n",
+                pair_step!(@oc $w, "0xFF", a30, a31, a32),
                 "add {xp}, {stride}\n",
             )
         };
         (@oc $w:literal, $lane:literal, $s0:ident, $s1:ident, $s2:ident) => {
             concat!(
-                pair_step!(@one $w, $lane, x0, $s0),
-                pair_step!(@one $w, $lane, x1, $s1),
-                pair_step!(@one $w, $lane, x2, $s2),
+                pair_step!(@one $w, $lane, "0", $s0),
+                pair_step!(@one $w, $lane, "16", $s1),
+                pair_step!(@one $w, $lane, "32", $s2),
             )
         };
-        (@one $w:literal, $lane:literal, $x:ident, $sum:ident) => {
+        (@one $w:literal, $lane:literal, $x:literal, $sum:ident) => {
             concat!(
                 "pshufd {t}, xmmword ptr [{wp} + ", $w, "], ", $lane, "\n",
-                "pmaddwd {t}, {", stringify!($x), "}\n",
+                "pmaddwd {t}, xmmword ptr [{xp} + ", $x, "]\n",
                 "paddd {", stringify!($sum), "}, {t}\n",
             )
         };
@@ -706,9 +699,6 @@ mod sse {
     macro_rules! first_pair {
         () => {
             concat!(
-                "movdqa {x0}, xmmword ptr [{xp}]\n",
-                "movdqa {x1}, xmmword ptr [{xp} + 16]\n",
-                "movdqa {x2}, xmmword ptr [{xp} + 32]\n",
                 first_pair!(@oc "0x00", a00, a01, a02),
                 first_pair!(@oc "0x55", a10, a11, a12),
                 first_pair!(@oc "0xAA", a20, a21, a22),
@@ -718,22 +708,22 @@ mod sse {
         };
         (@oc $lane:literal, $s0:ident, $s1:ident, $s2:ident) => {
             concat!(
-                first_pair!(@one $lane, x0, $s0),
-                first_pair!(@one $lane, x1, $s1),
-                first_pair!(@one $lane, x2, $s2),
+                first_pair!(@one $lane, "0", $s0),
+                first_pair!(@one $lane, "16", $s1),
+                first_pair!(@one $lane, "32", $s2),
             )
         };
-        (@one $lane:literal, $x:ident, $sum:ident) => {
+        (@one $lane:literal, $x:literal, $sum:ident) => {
             concat!(
                 "pshufd {", stringify!($sum), "}, xmmword ptr [{wp}], ", $lane, "\n",
-                "pmaddwd {", stringify!($sum), "}, {", stringify!($x), "}\n",
+                "pmaddwd {", stringify!($sum), "}, xmmword ptr [{xp} + ", $x, "]\n",
             )
         };
     }
 
     /// [`super::block_sums_lanes`] with the 12 sums in registers, two channel pairs per step,
     /// written out (compilers keep the broadcast weights in registers and then copy them, or
-    /// spill sums: 0.58 instructions per multiply-add against this loop's 0.40, counted).
+    /// spill sums: 0.58 instructions per multiply-add against this loop's 0.39, counted).
     /// `pmaddwd` adds each pair's two products, as the lane form does, in the same order. The
     /// first step starts the sums from the first pair's products ([`first_pair!`]).
     #[inline(always)]
@@ -779,7 +769,6 @@ mod sse {
                 a10 = out(xmm_reg) a10, a11 = out(xmm_reg) a11, a12 = out(xmm_reg) a12,
                 a20 = out(xmm_reg) a20, a21 = out(xmm_reg) a21, a22 = out(xmm_reg) a22,
                 a30 = out(xmm_reg) a30, a31 = out(xmm_reg) a31, a32 = out(xmm_reg) a32,
-                x0 = out(xmm_reg) _, x1 = out(xmm_reg) _, x2 = out(xmm_reg) _,
                 t = out(xmm_reg) _,
                 xp = inout(reg) x.data.as_ptr().add(p / 4) => _,
                 wp = inout(reg) w.as_ptr() => _,
