@@ -663,31 +663,30 @@ mod sse {
     /// One channel pair's products added to the 12 sums (`a{oc}{vector}`): for each output
     /// channel and pixel vector, the channel's weight pair broadcast from the block's weights
     /// at byte offset `$w` (`pshufd`: it is the copy `pmaddwd`'s destructive form needs),
-    /// multiplied with the pixel vector where it is in memory (aligned), added: 3 instructions
-    /// per 8 multiply-adds and no loads of their own (loading the 3 vectors into registers
-    /// first cost one instruction more a pair, counted); then the pixels' pointer to the next
-    /// pair.
+    /// multiplied with the pixel vector where it is in memory (aligned; the pair's row at
+    /// `{xp} $row`, `$row` a multiple of the stride), added: 3 instructions per 8
+    /// multiply-adds and no loads of their own (loading the 3 vectors into registers first
+    /// cost one instruction more a pair, counted).
     macro_rules! pair_step {
-        ($w:literal) => {
+        ($w:literal, $row:literal) => {
             concat!(
-                pair_step!(@oc $w, "0x00", a00, a01, a02),
-                pair_step!(@oc $w, "0x55", a10, a11, a12),
-                pair_step!(@oc $w, "0xAA", a20, a21, a22),
-                pair_step!(@oc $w, "0xFF", a30, a31, a32),
-                "add {xp}, {stride}\n",
+                pair_step!(@oc $w, $row, "0x00", a00, a01, a02),
+                pair_step!(@oc $w, $row, "0x55", a10, a11, a12),
+                pair_step!(@oc $w, $row, "0xAA", a20, a21, a22),
+                pair_step!(@oc $w, $row, "0xFF", a30, a31, a32),
             )
         };
-        (@oc $w:literal, $lane:literal, $s0:ident, $s1:ident, $s2:ident) => {
+        (@oc $w:literal, $row:literal, $lane:literal, $s0:ident, $s1:ident, $s2:ident) => {
             concat!(
-                pair_step!(@one $w, $lane, "0", $s0),
-                pair_step!(@one $w, $lane, "16", $s1),
-                pair_step!(@one $w, $lane, "32", $s2),
+                pair_step!(@one $w, $row, $lane, "0", $s0),
+                pair_step!(@one $w, $row, $lane, "16", $s1),
+                pair_step!(@one $w, $row, $lane, "32", $s2),
             )
         };
-        (@one $w:literal, $lane:literal, $x:literal, $sum:ident) => {
+        (@one $w:literal, $row:literal, $lane:literal, $x:literal, $sum:ident) => {
             concat!(
                 "pshufd {t}, xmmword ptr [{wp} + ", $w, "], ", $lane, "\n",
-                "pmaddwd {t}, xmmword ptr [{xp} + ", $x, "]\n",
+                "pmaddwd {t}, xmmword ptr [{xp}", $row, " + ", $x, "]\n",
                 "paddd {", stringify!($sum), "}, {t}\n",
             )
         };
@@ -703,7 +702,6 @@ mod sse {
                 first_pair!(@oc "0x55", a10, a11, a12),
                 first_pair!(@oc "0xAA", a20, a21, a22),
                 first_pair!(@oc "0xFF", a30, a31, a32),
-                "add {xp}, {stride}\n",
             )
         };
         (@oc $lane:literal, $s0:ident, $s1:ident, $s2:ident) => {
@@ -721,11 +719,14 @@ mod sse {
         };
     }
 
-    /// [`super::block_sums_lanes`] with the 12 sums in registers, two channel pairs per step,
-    /// written out (compilers keep the broadcast weights in registers and then copy them, or
+    /// [`super::block_sums_lanes`] with the 12 sums in registers, written out (compilers keep the broadcast weights in registers and then copy them, or
     /// spill sums: 0.58 instructions per multiply-add against this loop's 0.39, counted).
     /// `pmaddwd` adds each pair's two products, as the lane form does, in the same order. The
-    /// first step starts the sums from the first pair's products ([`first_pair!`]).
+    /// first step, of two pairs, starts the sums from the first pair's products
+    /// ([`first_pair!`]); then one more step of two pairs if the rest is not a multiple of 4,
+    /// and steps of four pairs, their rows at `{xp}`, `+ {s}`, `+ 2 {s}`, `+ {s3}`: one
+    /// pointer step and one loop count per four pairs (the loop's own instructions, 2.5 a pair
+    /// with two pairs a step and a pointer step each, are 1 a pair).
     #[inline(always)]
     pub(super) fn block_vectors(x: &Interleaved, w: &[Quad], p: usize) -> Vectors {
         let pairs = w.len();
@@ -752,17 +753,29 @@ mod sse {
                 __m128i,
                 __m128i,
             );
+            let rest = pairs - 2;
             core::arch::asm!(
                 first_pair!(),
-                pair_step!("16"),
+                pair_step!("16", " + {s}"),
+                "lea {xp}, [{xp} + {s} * 2]",
                 "add {wp}, 32",
-                "dec {n}",
+                "test {two}, {two}",
+                "jz 4f",
+                pair_step!("0", ""),
+                pair_step!("16", " + {s}"),
+                "lea {xp}, [{xp} + {s} * 2]",
+                "add {wp}, 32",
+                "4:",
+                "test {four}, {four}",
                 "jz 3f",
                 "2:",
-                pair_step!("0"),
-                pair_step!("16"),
-                "add {wp}, 32",
-                "dec {n}",
+                pair_step!("0", ""),
+                pair_step!("16", " + {s}"),
+                pair_step!("32", " + {s} * 2"),
+                pair_step!("48", " + {s3}"),
+                "lea {xp}, [{xp} + {s} * 4]",
+                "add {wp}, 64",
+                "dec {four}",
                 "jnz 2b",
                 "3:",
                 a00 = out(xmm_reg) a00, a01 = out(xmm_reg) a01, a02 = out(xmm_reg) a02,
@@ -772,8 +785,10 @@ mod sse {
                 t = out(xmm_reg) _,
                 xp = inout(reg) x.data.as_ptr().add(p / 4) => _,
                 wp = inout(reg) w.as_ptr() => _,
-                n = inout(reg) pairs / 2 => _,
-                stride = in(reg) x.stride * size_of::<Pair16>(),
+                two = in(reg) rest / 2 % 2,
+                four = inout(reg) rest / 4 => _,
+                s = in(reg) x.stride * size_of::<Pair16>(),
+                s3 = in(reg) 3 * x.stride * size_of::<Pair16>(),
                 options(nostack, readonly),
             );
             [
