@@ -768,8 +768,8 @@ fn copy_rows(src: &[f32], w: usize, dst: &mut [f32], stride: usize) {
 /// column `pc` goes to phase `(pr % 2) * 2 + pc % 2`, row `pr / 2`, column `pc / 2`. So a row's
 /// values at even positions `2 j` go to one phase at column `(pl / 2) + j` (phase `pl % 2` of
 /// its row's pair) and those at odd positions `2 j + 1` to the other at `(pl + 1) / 2 + j`.
-/// On x86-64 8 values a step (two loads, two `shufps`), the rest one at a time; the bounds
-/// checked once a row.
+/// On x86-64 8 values a step (two loads, two `shufps`), the last step ending at the row's last
+/// pair, and an odd row's last value alone; the bounds checked once a row.
 #[inline(always)]
 fn split_rows(
     src: &[f32],
@@ -799,17 +799,26 @@ fn split_rows(
         #[cfg(target_arch = "x86_64")]
         {
             use core::arch::x86_64::*;
-            // SAFETY: SSE is baseline on x86-64; a step reads `row` below `2 j + 8 <= w` and
-            // writes 4 values from `to_even + j` and from `to_odd + j`, `j + 4 <= odds <=
-            // evens`, inside `phases` (checked above).
+            // SAFETY: SSE is baseline on x86-64; a step at `j` reads `row` below `2 j + 8 <= 2
+            // odds <= w` and writes 4 values from `to_even + j` and from `to_odd + j`, `j + 4 <=
+            // odds <= evens`, inside `phases` (checked above).
             unsafe {
                 let (from, to) = (row.as_ptr(), phases.as_mut_ptr());
-                while 2 * j + 8 <= w {
+                let step = |j: usize| {
                     let lo = _mm_loadu_ps(from.add(2 * j));
                     let hi = _mm_loadu_ps(from.add(2 * j + 4));
                     _mm_storeu_ps(to.add(to_even + j), _mm_shuffle_ps::<0b10_00_10_00>(lo, hi));
                     _mm_storeu_ps(to.add(to_odd + j), _mm_shuffle_ps::<0b11_01_11_01>(lo, hi));
+                };
+                while 2 * j + 8 <= w {
+                    step(j);
                     j += 4;
+                }
+                // the last whole pairs as one more step ending at them (overlapping the one
+                // before): at most the last value of an odd row is left
+                if odds >= 4 && j < odds {
+                    step(odds - 4);
+                    j = odds;
                 }
             }
         }
