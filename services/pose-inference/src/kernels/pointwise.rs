@@ -734,25 +734,13 @@ mod sse {
         assert!((pairs - 1) * x.stride + p / 4 + PX / 4 <= x.data.len());
         // SAFETY: SSE2 is baseline on x86-64. The loop reads `pairs` rows of 3 vectors from
         // pixel `p` (inside `x.data`, checked above) and `pairs` weight quads (`w`); both are
-        // 16-byte aligned (`Pair16`, `Quad`), as the aligned loads and memory operands need.
+        // 16-byte aligned (`Pair16`, `Quad`), as `pmaddwd`'s and `pshufd`'s memory operands
+        // need.
         // It writes only its register operands and the flags.
         unsafe {
-            let (a00, a01, a02, a10, a11, a12): (
-                __m128i,
-                __m128i,
-                __m128i,
-                __m128i,
-                __m128i,
-                __m128i,
-            );
-            let (a20, a21, a22, a30, a31, a32): (
-                __m128i,
-                __m128i,
-                __m128i,
-                __m128i,
-                __m128i,
-                __m128i,
-            );
+            type V = __m128i;
+            let (a00, a01, a02, a10, a11, a12): (V, V, V, V, V, V);
+            let (a20, a21, a22, a30, a31, a32): (V, V, V, V, V, V);
             let rest = pairs - 2;
             core::arch::asm!(
                 first_pair!(),
