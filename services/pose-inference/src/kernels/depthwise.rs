@@ -456,6 +456,16 @@ macro_rules! pair_steps {
     };
 }
 
+/// The 4 integers of `v` ORed together (the pair writers' NaN flag).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn or_lanes(v: core::arch::x86_64::__m128i) -> i32 {
+    let mut lanes = [0i32; 4];
+    // SAFETY: SSE2 is baseline on x86-64; the store writes the 4 values of `lanes`.
+    unsafe { core::arch::x86_64::_mm_storeu_si128(lanes.as_mut_ptr().cast(), v) };
+    lanes[0] | lanes[1] | lanes[2] | lanes[3]
+}
+
 /// [`chw_pairs`]'s rows on x86-64 for two channels, outputs at least 4 wide: 4 pixels a step,
 /// each channel's sum from its bias over the 9 taps in order (`acc + k * x`, as
 /// [`ChwPlan::channel`] without FMA), then clamped, rounded and paired as [`pair_row_sse`]
@@ -541,9 +551,7 @@ fn pair_rows_sse(
             }
             steps(oy * qw + ow - 4, oy * ow + ow - 4, 1);
         }
-        let mut lanes = [0i32; 4];
-        _mm_storeu_si128(lanes.as_mut_ptr().cast(), seen);
-        lanes[0] | lanes[1] | lanes[2] | lanes[3]
+        or_lanes(seen)
     }
 }
 
@@ -615,9 +623,7 @@ fn pair_row_sse(even: &[f32], odd: Option<&[f32]>, lo: f32, hi: f32, dst: &mut [
             i += 4;
         }
         step(n - 4);
-        let mut lanes = [0i32; 4];
-        _mm_storeu_si128(lanes.as_mut_ptr().cast(), seen);
-        lanes[0] | lanes[1] | lanes[2] | lanes[3]
+        or_lanes(seen)
     }
 }
 
