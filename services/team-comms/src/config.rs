@@ -192,8 +192,13 @@ pub struct FieldConfig {
     pub max_distance_m: f32,
     /// The distance estimate may be this many times the true distance.
     pub distance_tolerance: f32,
-    /// Whistle directions below this confidence are not used.
+    /// A lone robot's test does not use whistle directions below this confidence (the team
+    /// test weighs every direction).
     pub min_direction_confidence: f32,
+    /// The team test: a whistle is ours when at least this share of the team's posterior over
+    /// where it was lies on our carpet (`refsense_spl::field::TeamModel::min_ours`). Higher
+    /// rejects more of the next field's whistles and drops more of ours.
+    pub team_min_ours: f32,
     /// A pose older than this is stale.
     pub pose_max_age_ms: u64,
     /// Poses below this localisation confidence are not used.
@@ -213,6 +218,7 @@ impl Default for FieldConfig {
             max_distance_m: 0.0,
             distance_tolerance: gate.distance_tolerance,
             min_direction_confidence: gate.min_direction_confidence,
+            team_min_ours: gate.team.min_ours,
             pose_max_age_ms: 1_000,
             min_pose_confidence: 0.3,
         }
@@ -329,6 +335,7 @@ impl Config {
                 self.field.min_direction_confidence,
             ),
             ("field.min_pose_confidence", self.field.min_pose_confidence),
+            ("field.team_min_ours", self.field.team_min_ours),
         ] {
             if !(0.0..=1.0).contains(&v) {
                 return Err(format!("{key} {v} is not a probability in [0, 1]"));

@@ -321,9 +321,9 @@ impl Outbox {
                     confidence: d.confidence,
                     channels_voted: d.channels_voted,
                     channels_used: d.channels_used,
-                    source: d.sighting.map(|s| {
-                        refsense_spl::WhistleSource::from_sighting(&s, d.direction_confidence)
-                    }),
+                    source: d
+                        .sighting
+                        .map(|s| refsense_spl::WhistleSource::from_sighting(&s)),
                     relayed,
                 }),
                 Announcement::Gesture { .. } => None,

@@ -280,7 +280,7 @@ impl WhistlePolicy {
             {
                 out.push(RelayedSighting {
                     player: d.player,
-                    source: WhistleSource::from_sighting(&s, d.direction_confidence),
+                    source: WhistleSource::from_sighting(&s),
                 });
             }
         }

@@ -1,9 +1,11 @@
 //! Is a whistle ours? The robot's pose (from `robot/pose`, see [`crate::pose`]) turns a
 //! whistle's head-frame azimuth into a field bearing; [`refsense_spl::field::WhistleGate`]
-//! tests bearings and distances against the own field. A whistle from the next field is
-//! dropped before it is announced or counted; bearings from several robots that meet on no
-//! point of our field cancel the team's agreement. Without a fresh pose the test falls back to
-//! the distance alone.
+//! tests bearings and distances against the own field. A whistle that this robot's own
+//! confident bearing and distance put on the next field is dropped before it is announced or
+//! counted. Every announced whistle carries the sender's sighting, confident or not; when the
+//! team's sightings of one whistle put it off our field (the posterior of
+//! [`refsense_spl::field::TeamModel`]), they cancel the team's agreement. Without a fresh pose
+//! the test falls back to the distance alone.
 
 use refsense_msgs::{RobotPose, WhistleEvent};
 use refsense_spl::field::{Field, Sighting, WhistleGate, WhistleVerdict};
@@ -27,6 +29,7 @@ impl WhistleSources {
         gate.margin_m = config.margin_m;
         gate.distance_tolerance = config.distance_tolerance;
         gate.min_direction_confidence = config.min_direction_confidence;
+        gate.team.min_ours = config.team_min_ours;
         if config.max_distance_m > 0.0 {
             gate.max_distance_m = config.max_distance_m;
         }
@@ -34,7 +37,7 @@ impl WhistleSources {
     }
 
     /// This robot's sighting of its own whistle event in the field frame, when its pose is
-    /// fresh (`pose`) and the event has a confident direction.
+    /// fresh (`pose`) and the event has a direction (with its confidence).
     pub fn own_sighting(&self, pose: Option<RobotPose>, e: &WhistleEvent) -> Option<Sighting> {
         let pose = pose?;
         self.gate.sighting(
@@ -66,7 +69,7 @@ impl WhistleSources {
         self.gate.check(Some(s), s.distance_m)
     }
 
-    /// The team's sightings of one whistle (two or more must meet on our field).
+    /// The team's sightings of one whistle (two or more must place it on our field).
     pub fn judge_team(&self, sightings: &[Sighting]) -> WhistleVerdict {
         if !self.config.enabled {
             return WhistleVerdict::Ours;

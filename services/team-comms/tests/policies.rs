@@ -209,6 +209,17 @@ impl Sim {
 
     /// A whistle heard from `azimuth_deg` (head frame) at an estimated `distance_m`.
     fn whistle_from(&mut self, player: u8, azimuth_deg: f32, distance_m: f32) {
+        self.whistle_heard(player, azimuth_deg, distance_m, 0.8);
+    }
+
+    /// [`Sim::whistle_from`] with the direction finder's confidence.
+    fn whistle_heard(
+        &mut self,
+        player: u8,
+        azimuth_deg: f32,
+        distance_m: f32,
+        direction_confidence: f32,
+    ) {
         let e = WhistleEvent {
             start_ns: self.now - 200 * NS_PER_MS,
             end_ns: self.now,
@@ -216,7 +227,7 @@ impl Sim {
             channel_mask: 0b1111,
             channels_used: 4,
             azimuth_rad: azimuth_deg.to_radians(),
-            direction_confidence: 0.8,
+            direction_confidence,
             distance_m,
             ..WhistleEvent::default()
         };
@@ -788,6 +799,38 @@ in_both_leagues! {
 }
 
 in_both_leagues! {
+    fn unsure_bearings_still_place_the_whistle_for_the_team(league) {
+        // Three robots whose direction finder is unsure (0.2, below a lone robot's floor of
+        // 0.5): alone, each keeps the whistle (its distance fits our field). Together their
+        // bearings and distances meet on the next field at (11.9, 1): the team stays in SET,
+        // whichever two of them agree first (no two stand in line with the whistle).
+        let mut sim = Sim::new_in(league, 3, |_| {});
+        sim.set_state(State::Set);
+        let robots = [(1, -2.0, -2.5), (2, 3.0, -1.0), (3, 0.0, 3.0)];
+        for (p, x, y) in robots {
+            sim.pose(p, x, y, 0.0);
+        }
+        let hear = |sim: &mut Sim, (tx, ty): (f32, f32)| {
+            for (p, x, y) in robots {
+                let azimuth = (ty - y).atan2(tx - x).to_degrees();
+                sim.whistle_heard(p, azimuth, (tx - x).hypot(ty - y), 0.2);
+            }
+        };
+        hear(&mut sim, (11.9, 1.0));
+        sim.run_for(500 * NS_PER_MS);
+        assert!(sim.all_in(GameState::Set), "the next field's whistle moved the team");
+        for r in &sim.robots {
+            assert_eq!(r.stats.whistles_not_ours, 1, "{:?}", r.stats);
+        }
+        // The same unsure robots hearing our referee at (2, -3): ours.
+        sim.run_for(1500 * NS_PER_MS);
+        hear(&mut sim, (2.0, -3.0));
+        sim.run_for(500 * NS_PER_MS);
+        assert!(sim.all_in(GameState::Playing));
+    }
+}
+
+in_both_leagues! {
     fn without_a_pose_only_an_implausible_distance_rejects_and_status_reports_the_pose(league) {
         let mut sim = Sim::new_in(league, 2, |_| {});
         sim.set_state(State::Set);
@@ -1173,6 +1216,7 @@ fn hsl_a_relayed_bearing_puts_a_next_field_whistle_off_our_field_for_a_robot_tha
         y_m: y,
         bearing_rad: (9.0f32 - y).atan2(0.0 - x),
         distance_m: None,
+        direction_confidence: 0.8,
     };
     let run = |relay: bool| {
         let mut r = TeamComms::new(Config {
@@ -1206,11 +1250,11 @@ fn hsl_a_relayed_bearing_puts_a_next_field_whistle_off_our_field_for_a_robot_tha
         );
         let mut m = refsense_tests::team::whistle_message(TEAM, 2, 1, -200, 0.9);
         let w = m.whistle.as_mut().unwrap();
-        w.source = Some(WhistleSource::from_sighting(&sighting_from(2.0, 0.0), 0.8));
+        w.source = Some(WhistleSource::from_sighting(&sighting_from(2.0, 0.0)));
         if relay {
             w.relayed.push(RelayedSighting {
                 player: 1,
-                source: WhistleSource::from_sighting(&sighting_from(-2.0, 0.0), 0.8),
+                source: WhistleSource::from_sighting(&sighting_from(-2.0, 0.0)),
             });
         }
         r.process(

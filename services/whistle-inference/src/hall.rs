@@ -40,6 +40,8 @@ struct Pose2 {
 struct RobotView {
     file: String,
     robot: Pose2,
+    azimuth_rad: f32,
+    distance_m: f32,
     whistle_start_s: f64,
     whistle_end_s: f64,
 }
@@ -57,6 +59,33 @@ struct Scene {
     snr_db: f32,
     whistle_start_s: f64,
     whistle_end_s: f64,
+}
+
+/// The team test's model ([`refsense_spl::field::TeamModel`]) a report used.
+#[derive(Debug, Clone, Serialize)]
+pub struct TeamSettings {
+    pub bearing_right: f32,
+    pub bearing_kappa: f32,
+    pub distance_sigma: f32,
+    pub loudness_sigma: f32,
+    pub extent_m: f32,
+    pub step_m: f32,
+    pub min_ours: f32,
+}
+
+impl TeamSettings {
+    fn of(gate: &WhistleGate) -> TeamSettings {
+        let t = gate.team;
+        TeamSettings {
+            bearing_right: t.bearing_right,
+            bearing_kappa: t.bearing_kappa,
+            distance_sigma: t.distance_sigma,
+            loudness_sigma: t.loudness_sigma,
+            extent_m: t.extent_m,
+            step_m: t.step_m,
+            min_ours: t.min_ours,
+        }
+    }
 }
 
 /// One scene's outcome.
@@ -78,6 +107,23 @@ pub struct SceneResult {
     /// Kept as ours with the robot's pose / with the distance alone (None: not detected).
     pub kept_with_pose: Option<bool>,
     pub kept_without_pose: Option<bool>,
+    /// Multi-robot scenes: every robot's view, robot 0 first (empty for one robot).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub robots: Vec<RobotResult>,
+}
+
+/// One robot's view of a multi-robot scene: where it stood, the truth, and what it heard.
+#[derive(Debug, Clone, Serialize)]
+pub struct RobotResult {
+    pub x_m: f32,
+    pub y_m: f32,
+    pub theta_rad: f32,
+    pub azimuth_deg: f32,
+    pub distance_m: f32,
+    /// Its event over the scene's whistle, when it detected one.
+    pub event: Option<Event>,
+    /// Its own test of that event (with its pose), as team-comms runs it.
+    pub kept: Option<bool>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -99,7 +145,7 @@ pub struct Report {
     pub margin_m: f32,
     pub distance_tolerance: f32,
     pub min_direction_confidence: f32,
-    pub bearing_tolerance_deg: f32,
+    pub team: TeamSettings,
     /// Distance model `ln d = a + b coherence + c level_db` fitted on the fit half.
     pub fitted_distance_model: Option<[f32; 3]>,
     /// The distance model the detector ran with (the shipped default unless overridden).
@@ -115,17 +161,16 @@ pub struct Report {
     pub other_rejected_with_pose: (usize, usize),
     pub own_kept_without_pose: (usize, usize),
     pub other_rejected_without_pose: (usize, usize),
-    /// Multi-robot scenes: of the whistles that two or more robots detected and kept on their
-    /// own, (team agrees it is ours, such whistles) on the own field and (team rejects, such
-    /// whistles) on other fields, as team-comms decides (each robot's own test, then the
-    /// crossing of their bearings).
+    /// Multi-robot scenes, the team of the first `team_robots` robots: of the whistles that two
+    /// or more of them detected, (the team acts, such whistles) on the own field and (the team
+    /// does not act, such whistles) on other fields, as team-comms decides (each robot's own
+    /// test; two or more keepers; the team's posterior over their sightings).
+    pub team_robots: usize,
     pub team_own_kept: (usize, usize),
     pub team_other_rejected: (usize, usize),
     pub results: Vec<SceneResult>,
 }
 
-/// Team verdicts of one multi-robot scene: `None` when fewer than two robots detected and
-/// kept it (the team does not act on one robot's whistle).
 /// One robot's own test of its event, as team-comms runs it: its sighting (pose + azimuth,
 /// when confident enough) and whether the gate keeps it.
 fn judge(gate: &WhistleGate, robot: &Pose2, e: &Event) -> (bool, Option<Sighting>) {
@@ -139,38 +184,61 @@ fn judge(gate: &WhistleGate, robot: &Pose2, e: &Event) -> (bool, Option<Sighting
     (ours, sighting)
 }
 
-/// Team verdict of one multi-robot scene, given robot 0's event (already detected): `None`
-/// when fewer than two robots detected and kept it (the team does not act on one robot's
-/// whistle).
-fn team_verdict(
+/// Every robot's view of a multi-robot scene, robot 0's event already detected.
+fn robot_views(
     det: &mut Detector,
     dir: &Path,
     s: &Scene,
     gate: &WhistleGate,
     robot0: Option<&Event>,
-) -> anyhow::Result<Option<bool>> {
+) -> anyhow::Result<Vec<RobotResult>> {
+    let mut out = Vec::with_capacity(s.robots.len());
+    for (k, r) in s.robots.iter().enumerate() {
+        let event = if k == 0 {
+            robot0.cloned()
+        } else {
+            let report = detect_file(det, &dir.join(&r.file), false)?;
+            target_event(&report.events, r.whistle_start_s, r.whistle_end_s).cloned()
+        };
+        let kept = event.as_ref().map(|e| judge(gate, &r.robot, e).0);
+        out.push(RobotResult {
+            x_m: r.robot.x,
+            y_m: r.robot.y,
+            theta_rad: r.robot.theta,
+            azimuth_deg: r.azimuth_rad.to_degrees(),
+            distance_m: r.distance_m,
+            event,
+            kept,
+        });
+    }
+    Ok(out)
+}
+
+/// Whether the team acts on one multi-robot scene's whistle, as team-comms decides with
+/// `team_robots` robots on the field (the scene's first ones): each robot's own test, then, with
+/// two or more keepers, the team's posterior over their sightings. `None` when fewer than two
+/// robots detected it (no team decision to make).
+fn team_verdict(gate: &WhistleGate, views: &[RobotResult], team_robots: usize) -> Option<bool> {
+    let views = &views[..views.len().min(team_robots)];
+    if views.iter().filter(|v| v.event.is_some()).count() < 2 {
+        return None;
+    }
     let mut sightings = Vec::new();
     let mut supporters = 0;
-    let mut consider = |robot: &Pose2, e: &Event| {
-        let (ours, sighting) = judge(gate, robot, e);
+    for v in views {
+        let Some(e) = &v.event else { continue };
+        let pose = Pose2 {
+            x: v.x_m,
+            y: v.y_m,
+            theta: v.theta_rad,
+        };
+        let (ours, sighting) = judge(gate, &pose, e);
         if ours {
             supporters += 1;
             sightings.extend(sighting);
         }
-    };
-    if let Some(e) = robot0 {
-        consider(&s.robot, e);
     }
-    for r in s.robots.iter().skip(1) {
-        let report = detect_file(det, &dir.join(&r.file), false)?;
-        if let Some(e) = target_event(&report.events, r.whistle_start_s, r.whistle_end_s) {
-            consider(&r.robot, e);
-        }
-    }
-    if supporters < 2 {
-        return Ok(None);
-    }
-    Ok(Some(gate.check_team(&sightings) == WhistleVerdict::Ours))
+    Some(supporters >= 2 && gate.check_team(&sightings) == WhistleVerdict::Ours)
 }
 
 fn read_scenes(path: &Path) -> anyhow::Result<Vec<Scene>> {
@@ -258,9 +326,11 @@ pub fn evaluate(
     scenes_path: &Path,
     gate: &WhistleGate,
     half: Half,
+    team_robots: usize,
     bar: &indicatif::ProgressBar,
 ) -> anyhow::Result<Report> {
     let scenes = read_scenes(scenes_path)?;
+    let team_robots = team_robots.min(scenes.iter().map(|s| s.robots.len()).max().unwrap_or(1));
     let dir: PathBuf = scenes_path
         .parent()
         .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
@@ -271,9 +341,13 @@ pub fn evaluate(
         bar.set_message(s.file.clone());
         let report = detect_file(det, &dir.join(&s.file), false)?;
         let e = target_event(&report.events, s.whistle_start_s, s.whistle_end_s);
-        if s.robots.len() >= 2
-            && (i % 2 == 0) == (half == Half::Fit)
-            && let Some(ours) = team_verdict(det, &dir, s, gate, e)?
+        let views = if s.robots.len() >= 2 {
+            robot_views(det, &dir, s, gate, e)?
+        } else {
+            Vec::new()
+        };
+        if (i % 2 == 0) == (half == Half::Fit)
+            && let Some(ours) = team_verdict(gate, &views, team_robots)
         {
             let t = if s.on_own_field {
                 &mut team_own
@@ -306,6 +380,7 @@ pub fn evaluate(
             distance_estimate_m: distance,
             kept_with_pose: verdict_with_pose,
             kept_without_pose: verdict_without_pose,
+            robots: views,
         });
         bar.inc(1);
     }
@@ -366,7 +441,7 @@ pub fn evaluate(
         margin_m: gate.margin_m,
         distance_tolerance: gate.distance_tolerance,
         min_direction_confidence: gate.min_direction_confidence,
-        bearing_tolerance_deg: gate.bearing_tolerance_rad.to_degrees(),
+        team: TeamSettings::of(gate),
         fitted_distance_model: fit_plane(&fit),
         used_distance_model: [used.a, used.b, used.c],
         own_field_detected: detected(true),
@@ -377,6 +452,7 @@ pub fn evaluate(
         other_rejected_with_pose: count(false, &|r| r.kept_with_pose, false),
         own_kept_without_pose: count(true, &|r| r.kept_without_pose, true),
         other_rejected_without_pose: count(false, &|r| r.kept_without_pose, false),
+        team_robots,
         team_own_kept: team_own,
         team_other_rejected: team_other,
         results,
@@ -400,14 +476,14 @@ pub fn markdown(r: &Report) -> String {
     };
     let opt = |v: Option<f32>| v.map_or("-".into(), |v| format!("{v:.1}"));
     s += &format!(
-        "{} scenes, {} in the {:?} half. Gate: margin {} m, distance tolerance x{}, min direction confidence {}, team bearing tolerance {} deg. Distance model used: ln d = {:.3} + {:.3} coherence + {:.4} level_db; fitted on the fit half: {}\n\n",
+        "{} scenes, {} in the {:?} half. Gate: margin {} m, distance tolerance x{}, min direction confidence {}, team model {:?}. Distance model used: ln d = {:.3} + {:.3} coherence + {:.4} level_db; fitted on the fit half: {}\n\n",
         r.scenes,
         r.test_scenes,
         r.half,
         r.margin_m,
         r.distance_tolerance,
         r.min_direction_confidence,
-        r.bearing_tolerance_deg,
+        r.team,
         r.used_distance_model[0],
         r.used_distance_model[1],
         r.used_distance_model[2],
@@ -444,7 +520,8 @@ pub fn markdown(r: &Report) -> String {
     );
     if r.team_own_kept.1 + r.team_other_rejected.1 > 0 {
         s += &format!(
-            "\nTeam (whistles two or more robots detected and kept): own field kept {}, other fields rejected {}.\n",
+            "\nTeam of {} robots (whistles two or more of them detected; kept = the team acts): own field kept {}, other fields rejected {}.\n",
+            r.team_robots,
             pct(r.team_own_kept),
             pct(r.team_other_rejected)
         );

@@ -167,9 +167,25 @@ enum Command {
         /// Gate: directions below this confidence are not used as bearings.
         #[arg(long)]
         min_direction_confidence: Option<f32>,
-        /// Gate, team test: how far a bearing may be off the referee's direction, degrees.
+        /// Team test: the robots of a multi-robot scene on the team (its first ones; default
+        /// all).
+        #[arg(long, default_value_t = usize::MAX)]
+        team_robots: usize,
+        /// Team test: chance that a bearing points at the whistle.
         #[arg(long)]
-        bearing_tolerance_deg: Option<f32>,
+        bearing_right: Option<f32>,
+        /// Team test: von Mises concentration of a right bearing.
+        #[arg(long)]
+        bearing_kappa: Option<f32>,
+        /// Team test: spread of one robot's ln(distance estimate / true distance).
+        #[arg(long)]
+        distance_sigma: Option<f32>,
+        /// Team test: spread of the loudness factor all robots' estimates share (ln).
+        #[arg(long)]
+        loudness_sigma: Option<f32>,
+        /// Team test: the least share of the posterior on our carpet that is ours.
+        #[arg(long)]
+        min_ours: Option<f32>,
     },
     /// Draw one WAV file: spectrogram, whistle probability over time, detected events (PNG).
     Plot {
@@ -209,17 +225,25 @@ fn main() -> ExitCode {
             margin_m,
             distance_tolerance,
             min_direction_confidence,
-            bearing_tolerance_deg,
+            team_robots,
+            bearing_right,
+            bearing_kappa,
+            distance_sigma,
+            loudness_sigma,
+            min_ours,
         } => {
             let mut gate = hall::default_gate();
             gate.margin_m = margin_m.unwrap_or(gate.margin_m);
             gate.distance_tolerance = distance_tolerance.unwrap_or(gate.distance_tolerance);
             gate.min_direction_confidence =
                 min_direction_confidence.unwrap_or(gate.min_direction_confidence);
-            if let Some(t) = bearing_tolerance_deg {
-                gate.bearing_tolerance_rad = t.to_radians();
-            }
-            run_hall_eval(&args.detector, &scenes, per_scene, half, &gate)
+            let t = &mut gate.team;
+            t.bearing_right = bearing_right.unwrap_or(t.bearing_right);
+            t.bearing_kappa = bearing_kappa.unwrap_or(t.bearing_kappa);
+            t.distance_sigma = distance_sigma.unwrap_or(t.distance_sigma);
+            t.loudness_sigma = loudness_sigma.unwrap_or(t.loudness_sigma);
+            t.min_ours = min_ours.unwrap_or(t.min_ours);
+            run_hall_eval(&args.detector, &scenes, per_scene, half, team_robots, &gate)
         }
         Command::Plot {
             file,
@@ -378,6 +402,7 @@ fn run_hall_eval(
     scenes: &std::path::Path,
     per_scene: bool,
     half: hall::Half,
+    team_robots: usize,
     gate: &refsense_spl::field::WhistleGate,
 ) -> anyhow::Result<ExitCode> {
     if !scenes.is_file() {
@@ -388,7 +413,7 @@ fn run_hall_eval(
     }
     let mut det = settings.detector()?;
     let bar = refsense_cli::progress_bar(0, "scenes");
-    let mut rep = hall::evaluate(&mut det, scenes, gate, half, &bar)?;
+    let mut rep = hall::evaluate(&mut det, scenes, gate, half, team_robots, &bar)?;
     bar.finish_and_clear();
     eprintln!("{}", hall::markdown(&rep));
     if !per_scene {

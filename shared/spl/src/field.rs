@@ -7,14 +7,14 @@
 //! (`length + 2 border` x `width + 2 border`), give or take [`WhistleGate::margin_m`].
 //!
 //! Three tests, the strongest that the evidence allows:
-//! 1. **The team's bearings**: bearings from two or more robots (their field positions and
-//!    field bearings) point at where the referee stands. If no point of the carpet (grown by
-//!    the margin) lies within [`WhistleGate::bearing_tolerance_rad`] of every bearing (and
-//!    within the distance tolerance of every distance estimate), the whistle is another
-//!    field's. This also decides when the bearings are nearly parallel (a whistle far away,
-//!    where a crossing point is ill-conditioned): bearings toward the next field converge on
-//!    no point of ours.
-//! 2. **Bearing and distance**: one robot's ray leaves the carpet after `t_out` metres; a
+//! 1. **The team's sightings** ([`TeamModel`]): two or more robots' positions, bearings and
+//!    distance estimates make a posterior over where the whistle was, in a square around our
+//!    field. A bearing is right with some chance and anything otherwise (reverberation turns
+//!    far bearings nearly random); the distance estimates share one unknown factor, the
+//!    whistle's loudness, so their *ratios* say where it was even when the referee blows
+//!    softly or hard. When less than [`TeamModel::min_ours`] of the posterior lies on our
+//!    carpet (grown by the margin), the whistle is another field's.
+//! 2. **Bearing and distance**: one robot's confident ray leaves the carpet after `t_out` metres; a
 //!    whistle estimated to be farther than that (allowing for the estimate's error,
 //!    [`WhistleGate::distance_tolerance`]) is beyond the edge of our field. A ray that never
 //!    touches the carpet (a robot outside it, looking away) is not ours either.
@@ -109,6 +109,10 @@ pub struct Sighting {
     pub bearing_rad: f32,
     /// Estimated distance, when known.
     pub distance_m: Option<f32>,
+    /// How sure the direction finder is of the bearing, 0..=1. A lone robot's test uses a
+    /// bearing only from [`WhistleGate::min_direction_confidence`] on; the team test weighs
+    /// every bearing by [`TeamModel`]'s odds instead.
+    pub direction_confidence: f32,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -130,14 +134,134 @@ pub struct WhistleGate {
     /// A distance estimate may be this many times the true distance: a whistle is beyond a
     /// limit only when `estimate / tolerance` is.
     pub distance_tolerance: f32,
-    /// A direction less confident than this is not used as a bearing (the distance still is).
+    /// A lone robot's test does not use a direction less confident than this as a bearing
+    /// (the distance still is).
     pub min_direction_confidence: f32,
-    /// The team test: how far (rad) a robot's bearing may be off the referee's true direction.
-    pub bearing_tolerance_rad: f32,
+    /// The team test.
+    pub team: TeamModel,
 }
 
-/// Grid step of the team test's search over the carpet, m.
-const FIT_GRID_M: f32 = 0.2;
+/// What the team test assumes about the robots' sightings of one whistle, and how sure it
+/// must be that the whistle was on our field.
+///
+/// The defaults were chosen on the fit half of the simulated hall's 7-robot scenes
+/// (`models/whistle/hall/README.md`, "The team's posterior"); nothing was chosen on the test
+/// half.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TeamModel {
+    /// Chance that a robot's bearing points at the whistle; otherwise it points anywhere.
+    pub bearing_right: f32,
+    /// Concentration (von Mises kappa) of a right bearing about the true one: 100 is a
+    /// spread of about 6 degrees.
+    pub bearing_kappa: f32,
+    /// Spread of one robot's ln(distance estimate / true distance) about the factor the
+    /// team's estimates share.
+    pub distance_sigma: f32,
+    /// Spread of that shared factor's logarithm: how much louder or softer than usual the
+    /// referee blew.
+    pub loudness_sigma: f32,
+    /// Half side of the square, centred on our field, a whistle may come from, m.
+    pub extent_m: f32,
+    /// Grid step of the posterior, m.
+    pub step_m: f32,
+    /// The whistle is ours when at least this share of the posterior lies on our carpet.
+    pub min_ours: f32,
+}
+
+impl Default for TeamModel {
+    fn default() -> TeamModel {
+        TeamModel {
+            bearing_right: 0.6,
+            bearing_kappa: 100.0,
+            distance_sigma: 0.3,
+            loudness_sigma: 0.4,
+            extent_m: 25.0,
+            step_m: 0.5,
+            min_ours: 0.01,
+        }
+    }
+}
+
+/// Closer than this to a robot, its bearing says nothing and its distance is this (m).
+const NEAR_M: f32 = 0.3;
+
+impl TeamModel {
+    /// The share of the posterior over where the whistle was that lies on `field`'s carpet
+    /// grown by `margin_m` (uniform prior over the square; robots' errors independent but
+    /// for the shared loudness). `None` for no sightings or a degenerate model.
+    pub fn ours_probability(
+        &self,
+        field: &Field,
+        margin_m: f32,
+        sightings: &[Sighting],
+    ) -> Option<f64> {
+        let n = (2.0 * self.extent_m / self.step_m).floor();
+        if sightings.is_empty() || !(1.0..=4000.0).contains(&n) {
+            return None;
+        }
+        let n = n as usize + 1;
+        let q = f64::from(self.bearing_right.clamp(0.0, 1.0));
+        let kappa = f64::from(self.bearing_kappa.max(0.0));
+        let anywhere = (1.0 - q) / core::f64::consts::TAU;
+        let peak = q * (kappa / core::f64::consts::TAU).sqrt();
+        let var = f64::from(self.distance_sigma).powi(2).max(1e-6);
+        let shared = f64::from(self.loudness_sigma).powi(2);
+        let with_distance = sightings
+            .iter()
+            .filter(|s| s.distance_m.is_some_and(|d| d > 0.0))
+            .count() as f64;
+        let shrink = shared / (var * (var + with_distance * shared));
+        let dirs: Vec<(f64, f64)> = sightings
+            .iter()
+            .map(|s| {
+                (
+                    f64::from(s.bearing_rad.cos()),
+                    f64::from(s.bearing_rad.sin()),
+                )
+            })
+            .collect();
+        let (hx, hy) = field.half(margin_m);
+        let mut log_post = Vec::with_capacity(n * n);
+        let mut best = f64::NEG_INFINITY;
+        for i in 0..n {
+            let x = f64::from(-self.extent_m) + i as f64 * f64::from(self.step_m);
+            for j in 0..n {
+                let y = f64::from(-self.extent_m) + j as f64 * f64::from(self.step_m);
+                let (mut l, mut su, mut suu) = (0.0f64, 0.0f64, 0.0f64);
+                for (s, &(c, sn)) in sightings.iter().zip(&dirs) {
+                    let (dx, dy) = (x - f64::from(s.x_m), y - f64::from(s.y_m));
+                    let r = dx.hypot(dy);
+                    let cos_off = if r < f64::from(NEAR_M) {
+                        1.0
+                    } else {
+                        (dx * c + dy * sn) / r
+                    };
+                    l += (anywhere + peak * (kappa * (cos_off - 1.0)).exp()).ln();
+                    if let Some(d) = s.distance_m.filter(|d| *d > 0.0) {
+                        let u = f64::from(d).ln() - r.max(f64::from(NEAR_M)).ln();
+                        su += u;
+                        suu += u * u;
+                    }
+                }
+                l -= 0.5 * (suu / var - shrink * su * su);
+                best = best.max(l);
+                log_post.push((l, x.abs() <= f64::from(hx) && y.abs() <= f64::from(hy)));
+            }
+        }
+        if !best.is_finite() {
+            return None;
+        }
+        let (mut on, mut all) = (0.0f64, 0.0f64);
+        for (l, inside) in log_post {
+            let w = (l - best).exp();
+            all += w;
+            if inside {
+                on += w;
+            }
+        }
+        Some(on / all)
+    }
+}
 
 impl WhistleGate {
     pub fn new(field: Field) -> WhistleGate {
@@ -146,17 +270,16 @@ impl WhistleGate {
             margin_m: 0.5,
             max_distance_m: field.diagonal_m(),
             distance_tolerance: 1.5,
-            // Both chosen on the simulated hall's fit half (models/whistle/hall/README.md):
-            // below 0.5 a lone robot's wrong bearings drop our own whistles (98.8 % kept at
-            // 0.5, 91 % at 0.2); 10 degrees keeps every own whistle two robots heard.
+            // Chosen on the simulated hall's fit half (models/whistle/hall/README.md): below
+            // 0.5 a lone robot's wrong bearings drop our own whistles (98.8 % kept at 0.5, 91 %
+            // at 0.2).
             min_direction_confidence: 0.5,
-            bearing_tolerance_rad: 10f32.to_radians(),
+            team: TeamModel::default(),
         }
     }
 
     /// A robot's sighting from its field pose (`heading_rad` = body heading + head yaw) and a
-    /// whistle's head-frame azimuth; `None` when there is no azimuth or it is not confident
-    /// enough to be a bearing.
+    /// whistle's head-frame azimuth; `None` when there is no azimuth. A NaN confidence is 0.
     pub fn sighting(
         &self,
         (x_m, y_m, heading_rad): (f32, f32, f32),
@@ -164,23 +287,30 @@ impl WhistleGate {
         direction_confidence: f32,
         distance_m: Option<f32>,
     ) -> Option<Sighting> {
-        let azimuth = azimuth_rad?;
-        // NaN confidence counts as below the floor.
-        if direction_confidence.is_nan() || direction_confidence < self.min_direction_confidence {
-            return None;
-        }
+        let azimuth = azimuth_rad.filter(|a| a.is_finite())?;
         Some(Sighting {
             x_m,
             y_m,
             bearing_rad: wrap_pi(heading_rad + azimuth),
             distance_m,
+            direction_confidence: if direction_confidence.is_nan() {
+                0.0
+            } else {
+                direction_confidence.clamp(0.0, 1.0)
+            },
         })
     }
 
-    /// One robot's evidence: its sighting if it knows its pose, else only the distance.
+    /// Whether a lone robot's test may use the sighting's bearing.
+    pub fn confident(&self, s: &Sighting) -> bool {
+        s.direction_confidence >= self.min_direction_confidence
+    }
+
+    /// One robot's evidence: its sighting if it knows its pose and the bearing is confident
+    /// enough, else only the distance.
     pub fn check(&self, sighting: Option<&Sighting>, distance_m: Option<f32>) -> WhistleVerdict {
         let tolerance = self.distance_tolerance.max(1.0);
-        if let Some(s) = sighting {
+        if let Some(s) = sighting.filter(|s| self.confident(s)) {
             let Some((t_in, t_out)) =
                 self.field
                     .ray_interval(s.x_m, s.y_m, s.bearing_rad, self.margin_m)
@@ -202,60 +332,26 @@ impl WhistleGate {
         }
     }
 
-    /// The smallest, over the points of the carpet grown by the margin, of the largest
-    /// angle between a sighting's bearing and its direction to the point (rad); points that
-    /// violate a distance estimate (beyond the distance tolerance) do not count. `None` when
-    /// no point satisfies the distances.
-    pub fn field_fit(&self, sightings: &[Sighting]) -> Option<f32> {
-        let tolerance = self.distance_tolerance.max(1.0);
-        let (hx, hy) = self.field.half(self.margin_m);
-        let (nx, ny) = (
-            (2.0 * hx / FIT_GRID_M).ceil() as usize,
-            (2.0 * hy / FIT_GRID_M).ceil() as usize,
-        );
-        let mut best: Option<f32> = None;
-        for i in 0..=nx {
-            let x = (-hx + i as f32 * FIT_GRID_M).min(hx);
-            for j in 0..=ny {
-                let y = (-hy + j as f32 * FIT_GRID_M).min(hy);
-                let mut worst = 0.0f32;
-                for s in sightings {
-                    let (dx, dy) = (x - s.x_m, y - s.y_m);
-                    let r = dx.hypot(dy);
-                    if let Some(d) = s.distance_m
-                        && (d / tolerance > r + FIT_GRID_M || d * tolerance + FIT_GRID_M < r)
-                    {
-                        worst = f32::INFINITY;
-                        break;
-                    }
-                    // A robot standing on the point sees it in every direction.
-                    let off = if r < FIT_GRID_M {
-                        0.0
-                    } else {
-                        angle_diff(dy.atan2(dx), s.bearing_rad).abs()
-                    };
-                    worst = worst.max(off);
-                }
-                if worst.is_finite() {
-                    best = Some(best.map_or(worst, |b| b.min(worst)));
-                }
-            }
-        }
-        best
-    }
-
-    /// The team's evidence: not ours when no point of our field fits all the sightings'
-    /// bearings within [`WhistleGate::bearing_tolerance_rad`] and their distances within the
-    /// distance tolerance. Fewer than two sightings are no team evidence (each robot's own
-    /// [`WhistleGate::check`] has judged its sighting already): ours.
+    /// The team's evidence: not ours when less than [`TeamModel::min_ours`] of the
+    /// posterior over where the whistle was lies on our carpet (grown by the margin). Fewer
+    /// than two sightings are no team evidence (each robot's own [`WhistleGate::check`] has
+    /// judged its sighting already): ours.
     pub fn check_team(&self, sightings: &[Sighting]) -> WhistleVerdict {
         if sightings.len() < 2 {
             return WhistleVerdict::Ours;
         }
-        match self.field_fit(sightings) {
-            Some(fit) if fit <= self.bearing_tolerance_rad => WhistleVerdict::Ours,
-            _ => WhistleVerdict::NotOurs("no point of our field fits the team's bearings"),
+        match self.ours_probability(sightings) {
+            Some(p) if p < f64::from(self.team.min_ours) => {
+                WhistleVerdict::NotOurs("the team's sightings put it off our field")
+            }
+            _ => WhistleVerdict::Ours,
         }
+    }
+
+    /// [`TeamModel::ours_probability`] with this gate's field and margin.
+    pub fn ours_probability(&self, sightings: &[Sighting]) -> Option<f64> {
+        self.team
+            .ours_probability(&self.field, self.margin_m, sightings)
     }
 }
 
@@ -290,6 +386,7 @@ mod tests {
             y_m: 2.0,
             bearing_rad: FRAC_PI_2,
             distance_m: d,
+            direction_confidence: 0.8,
         };
         // The carpet (plus margin) ends 2.2 m away along +y.
         assert_eq!(g.check(Some(&robot(Some(2.0))), None), WhistleVerdict::Ours);
@@ -301,6 +398,14 @@ mod tests {
         assert_eq!(g.check(Some(&robot(Some(3.0))), None), WhistleVerdict::Ours);
         // No distance: one bearing from inside the field always touches it.
         assert_eq!(g.check(Some(&robot(None)), None), WhistleVerdict::Ours);
+        // A bearing below the confidence floor is not used: only the distance counts.
+        let mut unsure = robot(Some(6.0));
+        unsure.direction_confidence = 0.2;
+        assert_eq!(g.check(Some(&unsure), Some(6.0)), WhistleVerdict::Ours);
+        assert!(matches!(
+            g.check(Some(&unsure), Some(30.0)),
+            WhistleVerdict::NotOurs(_)
+        ));
     }
 
     #[test]
@@ -314,45 +419,99 @@ mod tests {
         assert_eq!(g.check(None, None), WhistleVerdict::Ours);
     }
 
-    #[test]
-    fn the_team_bearings_must_meet_on_our_field() {
-        let g = gate();
-        let at = |x: f32, y: f32, tx: f32, ty: f32| Sighting {
+    /// A robot at (x, y) that hears a whistle at (tx, ty) from the right direction,
+    /// `distance_scale` times as far as it is (None: no distance), with confidence 0.1 (below
+    /// the lone robot's floor).
+    fn sees(x: f32, y: f32, (tx, ty): (f32, f32), distance_scale: Option<f32>) -> Sighting {
+        Sighting {
             x_m: x,
             y_m: y,
             bearing_rad: (ty - y).atan2(tx - x),
-            distance_m: None,
+            distance_m: distance_scale.map(|k| k * (tx - x).hypot(ty - y)),
+            direction_confidence: 0.1,
+        }
+    }
+
+    #[test]
+    fn the_team_places_the_whistle_where_its_sightings_meet() {
+        let g = gate();
+        let team = |target: (f32, f32), k: Option<f32>| {
+            [(-2.0, 0.0), (3.0, -1.0), (-3.5, 2.5), (1.0, 2.0)].map(|(x, y)| sees(x, y, target, k))
         };
-        // Two robots look at (2, 9): the next field over. Each bearing alone crosses our
-        // carpet; together they meet only there.
-        let s = [at(-2.0, 0.0, 2.0, 9.0), at(3.0, -1.0, 2.0, 9.0)];
-        assert_eq!(g.check(Some(&s[0]), None), WhistleVerdict::Ours);
-        assert!(matches!(g.check_team(&s), WhistleVerdict::NotOurs(_)));
+        // The next field over (11.9 m along x), and a whistle on its near penalty area.
+        let (next, near_next) = ((11.9, 1.0), (9.0, -1.5));
+        // Distances as they are (1), half (a referee blowing hard), twice, or none.
+        for k in [None, Some(1.0), Some(0.5), Some(2.0)] {
+            // Estimates at half the distance put the whistle near the next field's line
+            // within reach of our carpet: too close to call, and the test keeps it.
+            let targets: &[(f32, f32)] = if k == Some(0.5) {
+                &[next]
+            } else {
+                &[next, near_next]
+            };
+            for &target in targets {
+                let s = team(target, k);
+                // Each bearing alone crosses our carpet, so a lone robot keeps it...
+                assert_eq!(g.check(Some(&s[0]), None), WhistleVerdict::Ours);
+                // ...but together they meet off it, however loud the referee blew.
+                assert!(
+                    matches!(g.check_team(&s), WhistleVerdict::NotOurs(_)),
+                    "{target:?} {k:?}: {:?}",
+                    g.ours_probability(&s)
+                );
+            }
+            // Our referee on the side line, and in a corner of the border strip.
+            for target in [(1.0, 3.5), (-5.0, -3.5)] {
+                let s = team(target, k);
+                assert_eq!(g.check_team(&s), WhistleVerdict::Ours, "{target:?} {k:?}");
+            }
+        }
         // One sighting is no team evidence.
-        assert_eq!(g.check_team(&s[..1]), WhistleVerdict::Ours);
-        // A referee on our side line (1, 3.5), one bearing 8 degrees off: ours.
-        let mut s = [at(-2.0, 0.0, 1.0, 3.5), at(3.0, -1.0, 1.0, 3.5)];
-        s[0].bearing_rad += 8f32.to_radians();
+        assert_eq!(g.check_team(&team(next, None)[..1]), WhistleVerdict::Ours);
+    }
+
+    #[test]
+    fn one_wrong_bearing_does_not_move_the_whistle_off_our_field() {
+        let g = gate();
+        let target = (2.0, -3.0);
+        let mut s = [(-2.0, 0.0), (3.0, 1.0), (-3.5, 2.5), (4.0, -1.0)]
+            .map(|(x, y)| sees(x, y, target, Some(1.2)));
+        // Reverberation: one robot's bearing points 120 degrees away (toward the next field).
+        s[1].bearing_rad += 120f32.to_radians();
         assert_eq!(g.check_team(&s), WhistleVerdict::Ours);
-        // Nearly parallel bearings toward a whistle 25 m away (no usable crossing): no point
-        // of our carpet is within the tolerance of both.
-        let s = [at(-3.0, 0.0, 0.0, 25.0), at(3.0, 0.0, 0.0, 25.0)];
-        let fit = g.field_fit(&s).unwrap();
-        assert!(fit > g.bearing_tolerance_rad, "{}", fit.to_degrees());
-        assert!(matches!(g.check_team(&s), WhistleVerdict::NotOurs(_)));
-        // The same bearings from robots standing near the side line meet just beyond it,
-        // within the margin: ours.
-        let s = [at(-1.0, 3.0, 0.0, 4.0), at(1.0, 3.0, 0.0, 4.0)];
-        assert_eq!(g.check_team(&s), WhistleVerdict::Ours);
-        // Distances count: bearings that fit, but both estimates 12 m, put it beyond our carpet.
-        let mut s = [at(-2.0, 0.0, 1.0, 3.5), at(3.0, -1.0, 1.0, 3.5)];
-        for x in &mut s {
-            x.distance_m = Some(12.0);
-        }
-        assert!(matches!(g.check_team(&s), WhistleVerdict::NotOurs(_)));
-        for x in &mut s {
-            x.distance_m = Some(4.0);
-        }
+        // A bearing 8 degrees off is a right bearing.
+        s[1].bearing_rad -= 112f32.to_radians();
+        assert!(g.ours_probability(&s).unwrap() > 0.5);
+    }
+
+    #[test]
+    fn distance_ratios_place_a_whistle_that_bearings_cannot() {
+        // Bearings never right: only the distances speak. Robots at both ends of our field
+        // hear the whistle 2.5 m from one of them and 6 m from the other (x 2 for a loud
+        // referee): between them, on our field.
+        let mut g = gate();
+        g.team.bearing_right = 0.0;
+        let s = |d0: f32, d1: f32| {
+            [(-4.0, 0.0, d0), (4.0, 0.0, d1)].map(|(x, y, d)| Sighting {
+                x_m: x,
+                y_m: y,
+                bearing_rad: 0.0,
+                distance_m: Some(d),
+                direction_confidence: 0.0,
+            })
+        };
+        assert!(g.ours_probability(&s(2.5, 6.0)).unwrap() > 0.3);
+        // Every robot about as far from it, at any loudness: far away, most likely not
+        // on our field.
+        assert!(g.ours_probability(&s(9.0, 9.5)).unwrap() < g.team.min_ours as f64 * 4.0);
+    }
+
+    #[test]
+    fn the_team_test_refuses_a_degenerate_grid() {
+        let mut g = gate();
+        g.team.step_m = 0.0;
+        let s = [sees(0.0, 0.0, (1.0, 1.0), None); 2];
+        assert_eq!(g.ours_probability(&s), None);
         assert_eq!(g.check_team(&s), WhistleVerdict::Ours);
     }
 }

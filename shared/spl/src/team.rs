@@ -237,7 +237,7 @@ impl WhistleSource {
 
     /// A sighting as the team message carries it (bearing wrapped, distance in 0.1 m, 0.1 m
     /// to 25.5 m; confidence in 1/255).
-    pub fn from_sighting(s: &Sighting, confidence: f32) -> WhistleSource {
+    pub fn from_sighting(s: &Sighting) -> WhistleSource {
         WhistleSource {
             x_mm: to_mm(s.x_m),
             y_mm: to_mm(s.y_m),
@@ -245,7 +245,7 @@ impl WhistleSource {
             distance_dm: s
                 .distance_m
                 .map_or(0, |d| (d * 10.0).round().clamp(1.0, 255.0) as u8),
-            confidence: (confidence.clamp(0.0, 1.0) * 255.0).round() as u8,
+            confidence: (s.direction_confidence.clamp(0.0, 1.0) * 255.0).round() as u8,
         }
     }
 
@@ -256,6 +256,7 @@ impl WhistleSource {
             y_m: f32::from(self.y_mm) / 1000.0,
             bearing_rad: self.bearing_rad(),
             distance_m: self.distance_m(),
+            direction_confidence: self.confidence(),
         }
     }
 
@@ -808,8 +809,10 @@ mod tests {
             y_m: 1.5,
             bearing_rad: 2.5,
             distance_m: Some(7.3),
+            direction_confidence: 0.7,
         };
-        let back = WhistleSource::from_sighting(&s, 0.7).sighting();
+        let back = WhistleSource::from_sighting(&s).sighting();
+        assert!((back.direction_confidence - 0.7).abs() < 0.5 / 255.0 + 1e-6);
         assert!((back.x_m - s.x_m).abs() < 1e-3 && (back.y_m - s.y_m).abs() < 1e-3);
         assert!((back.bearing_rad - s.bearing_rad).abs() < 1e-3);
         assert!((back.distance_m.unwrap() - 7.3).abs() < 0.051);
@@ -818,9 +821,7 @@ mod tests {
             ..s
         };
         assert_eq!(
-            WhistleSource::from_sighting(&none, 0.7)
-                .sighting()
-                .distance_m,
+            WhistleSource::from_sighting(&none).sighting().distance_m,
             None
         );
     }
