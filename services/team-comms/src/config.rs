@@ -456,6 +456,7 @@ mod tests {
             ),
             ("[whistle]\nmin_robots = 0\n", "whistle.min_robots"),
             ("[whistle]\nmin_weight = nan\n", "whistle.min_weight"),
+            ("[field]\nteam_min_ours = 1.5\n", "field.team_min_ours"),
             ("player_number = 0\n", "player_number"),
         ] {
             let e = Config::from_toml(text).unwrap().validate().unwrap_err();

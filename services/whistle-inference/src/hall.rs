@@ -215,30 +215,35 @@ fn robot_views(
 }
 
 /// Whether the team acts on one multi-robot scene's whistle, as team-comms decides with
-/// `team_robots` robots on the field (the scene's first ones): each robot's own test, then, with
-/// two or more keepers, the team's posterior over their sightings. `None` when fewer than two
+/// `team_robots` robots on the field (the scene's first ones): each robot's own test; the
+/// team agrees as soon as two keepers' detections are in (the two whose events start first),
+/// and the team's posterior over those two sightings decides. `None` when fewer than two
 /// robots detected it (no team decision to make).
 fn team_verdict(gate: &WhistleGate, views: &[RobotResult], team_robots: usize) -> Option<bool> {
     let views = &views[..views.len().min(team_robots)];
     if views.iter().filter(|v| v.event.is_some()).count() < 2 {
         return None;
     }
-    let mut sightings = Vec::new();
-    let mut supporters = 0;
-    for v in views {
-        let Some(e) = &v.event else { continue };
-        let pose = Pose2 {
-            x: v.x_m,
-            y: v.y_m,
-            theta: v.theta_rad,
-        };
-        let (ours, sighting) = judge(gate, &pose, e);
-        if ours {
-            supporters += 1;
-            sightings.extend(sighting);
-        }
+    let mut keepers: Vec<(f64, Option<Sighting>)> = views
+        .iter()
+        .filter_map(|v| {
+            let e = v.event.as_ref()?;
+            let pose = Pose2 {
+                x: v.x_m,
+                y: v.y_m,
+                theta: v.theta_rad,
+            };
+            let (ours, sighting) = judge(gate, &pose, e);
+            ours.then_some((e.start_s, sighting))
+        })
+        .collect();
+    if keepers.len() < 2 {
+        return Some(false);
     }
-    Some(supporters >= 2 && gate.check_team(&sightings) == WhistleVerdict::Ours)
+    // Stable: robots with the same onset in scene order.
+    keepers.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let sightings: Vec<Sighting> = keepers[..2].iter().filter_map(|k| k.1).collect();
+    Some(gate.check_team(&sightings) == WhistleVerdict::Ours)
 }
 
 fn read_scenes(path: &Path) -> anyhow::Result<Vec<Scene>> {

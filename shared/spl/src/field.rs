@@ -177,7 +177,7 @@ impl Default for TeamModel {
             loudness_sigma: 0.4,
             extent_m: 25.0,
             step_m: 0.5,
-            min_ours: 0.01,
+            min_ours: 0.005,
         }
     }
 }
@@ -432,9 +432,25 @@ mod tests {
         }
     }
 
+    /// The gate with a fixed team model: these tests are about the mechanism, not about the
+    /// tuned defaults (the policies in team-comms run those).
+    fn team_gate() -> WhistleGate {
+        let mut g = gate();
+        g.team = TeamModel {
+            bearing_right: 0.6,
+            bearing_kappa: 100.0,
+            distance_sigma: 0.3,
+            loudness_sigma: 0.4,
+            extent_m: 25.0,
+            step_m: 0.5,
+            min_ours: 0.01,
+        };
+        g
+    }
+
     #[test]
     fn the_team_places_the_whistle_where_its_sightings_meet() {
-        let g = gate();
+        let g = team_gate();
         let team = |target: (f32, f32), k: Option<f32>| {
             [(-2.0, 0.0), (3.0, -1.0), (-3.5, 2.5), (1.0, 2.0)].map(|(x, y)| sees(x, y, target, k))
         };
@@ -472,7 +488,7 @@ mod tests {
 
     #[test]
     fn one_wrong_bearing_does_not_move_the_whistle_off_our_field() {
-        let g = gate();
+        let g = team_gate();
         let target = (2.0, -3.0);
         let mut s = [(-2.0, 0.0), (3.0, 1.0), (-3.5, 2.5), (4.0, -1.0)]
             .map(|(x, y)| sees(x, y, target, Some(1.2)));
@@ -489,7 +505,7 @@ mod tests {
         // Bearings never right: only the distances speak. Robots at both ends of our field
         // hear the whistle 2.5 m from one of them and 6 m from the other (x 2 for a loud
         // referee): between them, on our field.
-        let mut g = gate();
+        let mut g = team_gate();
         g.team.bearing_right = 0.0;
         let s = |d0: f32, d1: f32| {
             [(-4.0, 0.0, d0), (4.0, 0.0, d1)].map(|(x, y, d)| Sighting {
