@@ -14,8 +14,8 @@
 //!    whistle's loudness, so their *ratios* say where it was even when the referee blows
 //!    softly or hard. When less than [`TeamModel::min_ours`] of the posterior lies on our
 //!    carpet (grown by the margin), the whistle is another field's.
-//! 2. **Bearing and distance**: one robot's confident ray leaves the carpet after `t_out` metres; a
-//!    whistle estimated to be farther than that (allowing for the estimate's error,
+//! 2. **Bearing and distance**: one robot's confident ray leaves the carpet after `t_out`
+//!    metres; a whistle estimated to be farther than that (allowing for the estimate's error,
 //!    [`WhistleGate::distance_tolerance`]) is beyond the edge of our field. A ray that never
 //!    touches the carpet (a robot outside it, looking away) is not ours either.
 //! 3. **Distance alone** (no pose, or no direction): farther than
@@ -188,13 +188,23 @@ const NEAR_M: f32 = 0.3;
 impl TeamModel {
     /// The share of the posterior over where the whistle was that lies on `field`'s carpet
     /// grown by `margin_m` (uniform prior over the square; robots' errors independent but
-    /// for the shared loudness). `None` for no sightings or a degenerate model.
+    /// for the shared loudness). Sightings with a non-finite position or bearing are left
+    /// out, and so are non-finite distances. `None` for no usable sighting or a degenerate
+    /// model.
     pub fn ours_probability(
         &self,
         field: &Field,
         margin_m: f32,
         sightings: &[Sighting],
     ) -> Option<f64> {
+        let sightings: Vec<Sighting> = sightings
+            .iter()
+            .filter(|s| s.x_m.is_finite() && s.y_m.is_finite() && s.bearing_rad.is_finite())
+            .map(|s| Sighting {
+                distance_m: s.distance_m.filter(|d| d.is_finite() && *d > 0.0),
+                ..*s
+            })
+            .collect();
         let n = (2.0 * self.extent_m / self.step_m).floor();
         if sightings.is_empty() || !(1.0..=4000.0).contains(&n) {
             return None;
@@ -206,10 +216,7 @@ impl TeamModel {
         let peak = q * (kappa / core::f64::consts::TAU).sqrt();
         let var = f64::from(self.distance_sigma).powi(2).max(1e-6);
         let shared = f64::from(self.loudness_sigma).powi(2);
-        let with_distance = sightings
-            .iter()
-            .filter(|s| s.distance_m.is_some_and(|d| d > 0.0))
-            .count() as f64;
+        let with_distance = sightings.iter().filter(|s| s.distance_m.is_some()).count() as f64;
         let shrink = shared / (var * (var + with_distance * shared));
         let dirs: Vec<(f64, f64)> = sightings
             .iter()
@@ -237,7 +244,7 @@ impl TeamModel {
                         (dx * c + dy * sn) / r
                     };
                     l += (anywhere + peak * (kappa * (cos_off - 1.0)).exp()).ln();
-                    if let Some(d) = s.distance_m.filter(|d| *d > 0.0) {
+                    if let Some(d) = s.distance_m {
                         let u = f64::from(d).ln() - r.max(f64::from(NEAR_M)).ln();
                         su += u;
                         suu += u * u;
@@ -529,5 +536,15 @@ mod tests {
         let s = [sees(0.0, 0.0, (1.0, 1.0), None); 2];
         assert_eq!(g.ours_probability(&s), None);
         assert_eq!(g.check_team(&s), WhistleVerdict::Ours);
+        // A sighting with a NaN position or an infinite distance is left out, not poison.
+        let g = team_gate();
+        let next = [(-2.0, 0.0), (3.0, -1.0)].map(|(x, y)| sees(x, y, (11.9, 1.0), Some(1.0)));
+        let mut bad = next[0];
+        bad.x_m = f32::NAN;
+        let mut far = next[1];
+        far.distance_m = Some(f32::INFINITY);
+        let p = g.ours_probability(&[next[0], next[1], bad]).unwrap();
+        assert_eq!(p, g.ours_probability(&next).unwrap());
+        assert!(g.ours_probability(&[next[0], far]).unwrap().is_finite());
     }
 }
