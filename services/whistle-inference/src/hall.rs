@@ -538,6 +538,72 @@ pub fn markdown(r: &Report) -> String {
 mod tests {
     use super::*;
 
+    /// Robot at (x, y) facing +x that heard a whistle at `target` `start_s` into the scene,
+    /// from the right direction and distance, with direction confidence `confidence`.
+    fn view(x: f32, y: f32, target: (f32, f32), start_s: f64, confidence: f32) -> RobotResult {
+        let (dx, dy) = (target.0 - x, target.1 - y);
+        RobotResult {
+            x_m: x,
+            y_m: y,
+            theta_rad: 0.0,
+            azimuth_deg: dy.atan2(dx).to_degrees(),
+            distance_m: dx.hypot(dy),
+            event: Some(Event {
+                start_s,
+                end_s: start_s + 0.3,
+                confidence: 0.9,
+                peak_frequency_hz: None,
+                channel_mask: None,
+                channels_used: None,
+                azimuth_deg: Some(dy.atan2(dx).to_degrees()),
+                direction_confidence: Some(confidence),
+                coherence: Some(0.5),
+                level_db: Some(-30.0),
+                distance_m: Some(dx.hypot(dy)),
+            }),
+            kept: None,
+        }
+    }
+
+    #[test]
+    fn the_team_decides_on_its_first_two_keepers_as_team_comms_does() {
+        let gate = default_gate();
+        let robots = [(-2.0, -2.5), (3.0, -1.0), (0.0, 3.0)];
+        let team = |target: (f32, f32)| -> Vec<RobotResult> {
+            robots
+                .iter()
+                .enumerate()
+                .map(|(k, &(x, y))| view(x, y, target, 1.0 + 0.01 * k as f64, 0.2))
+                .collect()
+        };
+        // Unsure bearings (each robot keeps it alone) that meet on the next field: the team
+        // does not act; on our referee at (2, -3) it does.
+        assert_eq!(team_verdict(&gate, &team((11.9, 1.0)), 7), Some(false));
+        assert_eq!(team_verdict(&gate, &team((2.0, -3.0)), 7), Some(true));
+        // The third robot's bearing is wrong but comes last: the first two decide.
+        let mut ours = team((2.0, -3.0));
+        ours[2].event.as_mut().unwrap().azimuth_deg = Some(170.0);
+        assert_eq!(team_verdict(&gate, &ours, 7), Some(true));
+        // A third keeper that heard the next field's whistle after the first two heard ours is
+        // not among the two (the posterior would shrug it off anyway, as above).
+        let mut late = team((2.0, -3.0));
+        late[2] = view(0.0, 3.0, (11.9, 1.0), 1.5, 0.2);
+        assert_eq!(team_verdict(&gate, &late, 7), Some(true));
+        // One robot on the team, or one detection: no team decision.
+        assert_eq!(team_verdict(&gate, &team((2.0, -3.0)), 1), None);
+        let mut one = team((2.0, -3.0));
+        one[1].event = None;
+        one[2].event = None;
+        assert_eq!(team_verdict(&gate, &one, 7), None);
+        // Two detections, but one robot's own confident test rejects it: one keeper, no act.
+        let mut far = team((2.0, -3.0));
+        far.truncate(2);
+        let e = far[0].event.as_mut().unwrap();
+        e.direction_confidence = Some(0.9);
+        e.distance_m = Some(12.0);
+        assert_eq!(team_verdict(&gate, &far, 7), Some(false));
+    }
+
     #[test]
     fn the_distance_fit_recovers_a_plane_and_refuses_a_degenerate_one() {
         let pts: Vec<(f32, f32, f32)> = (0..20)
