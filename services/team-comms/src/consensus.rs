@@ -19,9 +19,9 @@ pub struct WhistleDetection {
     pub confidence: f32,
     pub channels_voted: u8,
     pub channels_used: u8,
-    /// Where the robot stood and which field bearing it heard the whistle from, when it knew.
+    /// Where the robot stood and which field bearing it heard the whistle from (with the
+    /// bearing's confidence), when it knew.
     pub sighting: Option<Sighting>,
-    pub direction_confidence: f32,
 }
 
 impl WhistleDetection {
@@ -253,7 +253,6 @@ mod tests {
             channels_voted: voted,
             channels_used: used,
             sighting: None,
-            direction_confidence: 0.0,
         }
     }
 

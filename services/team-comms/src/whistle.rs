@@ -154,7 +154,6 @@ impl WhistlePolicy {
             channels_voted: (e.channel_mask.count_ones() as u8).min(8),
             channels_used: e.channels_used.clamp(e.channel_mask.count_ones() as u8, 8),
             sighting,
-            direction_confidence: e.direction_confidence.clamp(0.0, 1.0),
         };
         self.consensus.add(d);
         Some(d)
@@ -195,7 +194,6 @@ impl WhistlePolicy {
                 channels_voted: w.channels_voted,
                 channels_used: w.channels_used,
                 sighting,
-                direction_confidence: w.source.map_or(0.0, |s| s.confidence()),
             });
             true
         }
