@@ -124,6 +124,9 @@ pub struct RobotResult {
     pub event: Option<Event>,
     /// Its own test of that event (with its pose), as team-comms runs it.
     pub kept: Option<bool>,
+    /// Its sighting of that event (what its announcement would carry).
+    #[serde(skip)]
+    pub sighting: Option<Sighting>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -200,7 +203,7 @@ fn robot_views(
             let report = detect_file(det, &dir.join(&r.file), false)?;
             target_event(&report.events, r.whistle_start_s, r.whistle_end_s).cloned()
         };
-        let kept = event.as_ref().map(|e| judge(gate, &r.robot, e).0);
+        let judged = event.as_ref().map(|e| judge(gate, &r.robot, e));
         out.push(RobotResult {
             x_m: r.robot.x,
             y_m: r.robot.y,
@@ -208,7 +211,8 @@ fn robot_views(
             azimuth_deg: r.azimuth_rad.to_degrees(),
             distance_m: r.distance_m,
             event,
-            kept,
+            kept: judged.map(|j| j.0),
+            sighting: judged.and_then(|j| j.1),
         });
     }
     Ok(out)
@@ -226,16 +230,8 @@ fn team_verdict(gate: &WhistleGate, views: &[RobotResult], team_robots: usize) -
     }
     let mut keepers: Vec<(f64, Option<Sighting>)> = views
         .iter()
-        .filter_map(|v| {
-            let e = v.event.as_ref()?;
-            let pose = Pose2 {
-                x: v.x_m,
-                y: v.y_m,
-                theta: v.theta_rad,
-            };
-            let (ours, sighting) = judge(gate, &pose, e);
-            ours.then_some((e.start_s, sighting))
-        })
+        .filter(|v| v.kept == Some(true))
+        .filter_map(|v| Some((v.event.as_ref()?.start_s, v.sighting)))
         .collect();
     if keepers.len() < 2 {
         return Some(false);
@@ -542,7 +538,7 @@ mod tests {
     /// from the right direction and distance, with direction confidence `confidence`.
     fn view(x: f32, y: f32, target: (f32, f32), start_s: f64, confidence: f32) -> RobotResult {
         let (dx, dy) = (target.0 - x, target.1 - y);
-        RobotResult {
+        let mut v = RobotResult {
             x_m: x,
             y_m: y,
             theta_rad: 0.0,
@@ -562,7 +558,22 @@ mod tests {
                 distance_m: Some(dx.hypot(dy)),
             }),
             kept: None,
-        }
+            sighting: None,
+        };
+        judged(&mut v);
+        v
+    }
+
+    /// The robot's own test of its event, as `robot_views` records it.
+    fn judged(v: &mut RobotResult) {
+        let pose = Pose2 {
+            x: v.x_m,
+            y: v.y_m,
+            theta: v.theta_rad,
+        };
+        let j = v.event.as_ref().map(|e| judge(&default_gate(), &pose, e));
+        v.kept = j.map(|j| j.0);
+        v.sighting = j.and_then(|j| j.1);
     }
 
     #[test]
@@ -583,6 +594,7 @@ mod tests {
         // The third robot's bearing is wrong but comes last: the first two decide.
         let mut ours = team((2.0, -3.0));
         ours[2].event.as_mut().unwrap().azimuth_deg = Some(170.0);
+        judged(&mut ours[2]);
         assert_eq!(team_verdict(&gate, &ours, 7), Some(true));
         // A third keeper that heard the next field's whistle after the first two heard ours is
         // not among the two (the posterior would shrug it off anyway, as above).
@@ -594,6 +606,8 @@ mod tests {
         let mut one = team((2.0, -3.0));
         one[1].event = None;
         one[2].event = None;
+        judged(&mut one[1]);
+        judged(&mut one[2]);
         assert_eq!(team_verdict(&gate, &one, 7), None);
         // Two detections, but one robot's own confident test rejects it: one keeper, no act.
         let mut far = team((2.0, -3.0));
@@ -601,6 +615,7 @@ mod tests {
         let e = far[0].event.as_mut().unwrap();
         e.direction_confidence = Some(0.9);
         e.distance_m = Some(12.0);
+        judged(&mut far[0]);
         assert_eq!(team_verdict(&gate, &far, 7), Some(false));
     }
 
