@@ -299,6 +299,8 @@ pub struct Debouncer {
     last_start: Option<u64>,
     /// The last step added its frame to the whistle being accumulated.
     took: bool,
+    /// A possible second whistle inside the open one ([`Debouncer::probe_begin`]).
+    probe: Option<Accumulator>,
 }
 
 /// What one frame gives: the whole whistle it closed and the onset announcement of the whistle
@@ -323,6 +325,7 @@ impl Debouncer {
             refractory_until: 0,
             last_start: None,
             took: false,
+            probe: None,
         }
     }
 
@@ -339,6 +342,7 @@ impl Debouncer {
 
     /// Forgets all state (a new file or stream).
     pub fn reset(&mut self) {
+        self.probe = None;
         self.run = 0;
         self.active = false;
         self.gap = 0;
@@ -350,7 +354,42 @@ impl Debouncer {
         self.active
     }
 
+    /// From this frame (the one just taken into the open whistle) on, also gathers a possible
+    /// second whistle that [`Debouncer::split`] can make the open one.
+    pub fn probe_begin(&mut self, f: &Fused) {
+        if self.active && self.took {
+            let mut a = Accumulator::default();
+            a.begin(f.start_ns);
+            a.add(f);
+            self.probe = Some(a);
+        }
+    }
+
+    /// The possible second whistle was not one.
+    pub fn probe_drop(&mut self) {
+        self.probe = None;
+    }
+
+    /// Ends the open whistle where the probe began and makes the probe the open whistle:
+    /// returns the ended whistle and the new one's onset announcement.
+    pub fn split(&mut self) -> Option<(WhistleEvent, WhistleEvent)> {
+        if !self.active {
+            self.probe = None;
+            return None;
+        }
+        let probe = self.probe.take()?;
+        let ended = self.acc.event(probe.start_ns);
+        self.acc = probe;
+        self.gap = 0;
+        let onset = WhistleEvent {
+            kind: WhistleEvent::ONSET,
+            ..self.acc.event(self.acc.last_positive_ns + WINDOW_NS)
+        };
+        Some((ended, onset))
+    }
+
     fn close(&mut self, end_ns: u64) -> WhistleEvent {
+        self.probe = None;
         self.active = false;
         self.run = 0;
         self.gap = 0;
@@ -400,6 +439,9 @@ impl Debouncer {
         if f.positive {
             self.gap = 0;
             self.acc.add(f);
+            if let Some(p) = self.probe.as_mut() {
+                p.add(f);
+            }
             self.took = true;
         } else {
             self.gap += 1;
@@ -590,6 +632,54 @@ mod tests {
             );
             assert!((on.confidence - 0.9).abs() < 1e-6 && on.channel_mask == 1);
         }
+    }
+
+    #[test]
+    fn a_split_ends_the_open_whistle_where_the_second_began_and_opens_the_second() {
+        let cfg = Config::default();
+        let s = Scene::new(1);
+        let mut d = Debouncer::new(&cfg);
+        let mut out = Vec::new();
+        for k in 0..40u64 {
+            let p = if k < 30 { 0.9 } else { 0.1 };
+            let f = fuse(&cfg, &s.frame(k), &[p]);
+            let mut events = d.step(&f);
+            if k == 12 {
+                d.probe_begin(&f);
+            }
+            if k == 20 {
+                let (ended, onset) = d.split().expect("an open whistle with a probe splits");
+                assert!(events.closed.is_none() && events.onset.is_none());
+                events = Events {
+                    closed: Some(ended),
+                    onset: Some(onset),
+                };
+            }
+            out.extend(events.closed.map(|e| (k, e)));
+            out.extend(events.onset.map(|e| (k, e)));
+        }
+        let kinds: Vec<_> = out.iter().map(|(k, e)| (*k, e.kind)).collect();
+        assert_eq!(
+            kinds,
+            [
+                (2, WhistleEvent::ONSET),
+                (20, WhistleEvent::WHOLE),
+                (20, WhistleEvent::ONSET),
+                (32, WhistleEvent::WHOLE)
+            ],
+            "{out:?}"
+        );
+        let (first, onset, second) = (out[1].1, out[2].1, out[3].1);
+        let at = |k: u64| s.frame(k).start_ns;
+        assert_eq!((first.start_ns, first.end_ns), (at(0), at(12)));
+        assert_eq!(onset.start_ns, at(12));
+        assert_eq!(onset.end_ns, at(20) + WINDOW_NS);
+        assert_eq!(second.start_ns, at(12));
+        assert_eq!(second.end_ns, at(29) + WINDOW_NS);
+        // No probe, or no open whistle: nothing to split.
+        assert!(d.split().is_none());
+        d.probe_begin(&fuse(&cfg, &s.frame(41), &[0.1]));
+        assert!(d.split().is_none());
     }
 
     #[test]

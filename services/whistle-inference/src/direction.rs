@@ -189,7 +189,16 @@ pub struct Direction {
     pub distance_m: f32,
     /// Channels that took part.
     pub channels: u8,
+    /// The next best directions, strongest first: local maxima of the steered response (over
+    /// elevations) more than [`SIDELOBE_SEPARATION_DEG`] from the best one and from each
+    /// other, as (azimuth, response). On this small array at whistle pitch a wrong bearing is
+    /// most often one of these side lobes, so a listener that weighs them (the team's
+    /// posterior) need not treat a wrong bearing as pointing anywhere.
+    pub rivals: [Option<(f32, f32)>; RIVALS],
 }
+
+/// How many side lobes a [`Direction`] reports.
+pub const RIVALS: usize = 2;
 
 /// Sums PHAT-weighted cross spectra over the frames of one whistle.
 #[derive(Debug, Clone)]
@@ -253,41 +262,21 @@ impl DirectionAccumulator {
         used_mask: u8,
         peak_bin: Option<u16>,
     ) {
-        let Some(peak) = peak_bin.map(usize::from) else {
-            return;
-        };
         if self.frames >= cfg.max_frames {
             return;
         }
-        let n = band.len().min(MAX_CHANNELS).min(cfg.mics.positions.len());
-        if !(BAND_LO_BIN..BAND_LO_BIN + BAND_BINS).contains(&peak) || n < 2 {
+        let Some(w) = PeakWindow::of(cfg, band, used_mask, peak_bin) else {
             return;
-        }
-        let centre = peak - BAND_LO_BIN;
-        let lo = centre.saturating_sub(cfg.peak_halfwidth_bins);
-        let hi = (centre + cfg.peak_halfwidth_bins).min(BAND_BINS - 1);
-        // Mean power of the healthy channels per bin of the window; bins far below its
-        // strongest carry noise, not the whistle.
+        };
+        let n = w.channels;
         let healthy = |c: usize| used_mask >> c & 1 == 1;
-        let mut power = [0.0f32; BAND_BINS];
-        for (b, p) in power.iter_mut().enumerate().take(hi + 1).skip(lo) {
-            *p = (0..n)
-                .filter(|&c| healthy(c))
-                .map(|c| band[c][b][0] * band[c][b][0] + band[c][b][1] * band[c][b][1])
-                .sum();
-        }
-        let strongest = power[lo..=hi].iter().copied().fold(0.0f32, f32::max);
-        if strongest <= 0.0 || !strongest.is_finite() {
-            return;
-        }
-        let floor = strongest * 10f32.powf(-cfg.bin_floor_db / 10.0);
         let mut added = false;
         for (k, &(i, j)) in self.pairs.iter().enumerate() {
             if i >= n || j >= n || !healthy(i) || !healthy(j) {
                 continue;
             }
-            for b in lo..=hi {
-                if power[b] < floor {
+            for (b, &p) in w.power.iter().enumerate().take(w.hi + 1).skip(w.lo) {
+                if p < w.floor {
                     continue;
                 }
                 let [ar, ai] = band[i][b];
@@ -306,13 +295,7 @@ impl DirectionAccumulator {
         }
         if added {
             self.frames += 1;
-            let healthy_n = (0..n).filter(|&c| healthy(c)).count().max(1) as f64;
-            let whistle: f64 = power[lo..=hi]
-                .iter()
-                .filter(|&&p| p >= floor)
-                .map(|&p| f64::from(p))
-                .sum();
-            self.power += whistle / healthy_n;
+            self.power += w.whistle_power();
         }
     }
 
@@ -363,34 +346,62 @@ impl DirectionAccumulator {
             }
             s / terms.len() as f32
         };
-        // Coarse grid, remembering the best value per azimuth (over elevations) for the
-        // side-lobe test.
+        // Coarse grid, remembering the best value (and its elevation) per azimuth for the
+        // side-lobe test and the rivals.
         let steps = (360.0 / COARSE_STEP_DEG) as usize;
         let mut per_az = vec![f32::NEG_INFINITY; steps];
-        let mut best = (0.0f32, 0.0f32, f32::NEG_INFINITY);
-        for (a, slot) in per_az.iter_mut().enumerate() {
+        let mut per_az_el = vec![0.0f32; steps];
+        for (a, (slot, slot_el)) in per_az.iter_mut().zip(per_az_el.iter_mut()).enumerate() {
             let az = (a as f32 * COARSE_STEP_DEG).to_radians();
             for el in ELEVATIONS_DEG {
                 let v = srp(az, el.to_radians());
-                *slot = slot.max(v);
-                if v > best.2 {
-                    best = (az, el.to_radians(), v);
+                if v > *slot {
+                    *slot = v;
+                    *slot_el = el.to_radians();
                 }
             }
         }
-        // Refine: 1° in azimuth, 5° in elevation around the coarse peak.
-        let (az0, el0) = (best.0, best.1);
-        for da in -5..=5 {
-            for de in -3..=3 {
-                let az = az0 + (da as f32).to_radians();
-                let el = (el0 + (5.0 * de as f32).to_radians()).clamp(0.0, 75f32.to_radians());
-                let v = srp(az, el);
-                if v > best.2 {
-                    best = (az, el, v);
+        // Refine: 1° in azimuth, 5° in elevation around a coarse peak.
+        let refine = |a: usize| -> (f32, f32, f32) {
+            let (az0, el0) = ((a as f32 * COARSE_STEP_DEG).to_radians(), per_az_el[a]);
+            let mut best = (az0, el0, per_az[a]);
+            for da in -5..=5 {
+                for de in -3..=3 {
+                    let az = az0 + (da as f32).to_radians();
+                    let el = (el0 + (5.0 * de as f32).to_radians()).clamp(0.0, 75f32.to_radians());
+                    let v = srp(az, el);
+                    if v > best.2 {
+                        best = (az, el, v);
+                    }
                 }
             }
+            best
+        };
+        // The first of equal maxima, as the grid is walked.
+        let top = (0..steps).fold(0, |best, a| if per_az[a] > per_az[best] { a } else { best });
+        let (az, el, coherence) = refine(top);
+        // Local maxima of the coarse response, strongest first, each far enough from the best
+        // and from the rivals already taken.
+        let mut peaks: Vec<usize> = (0..steps)
+            .filter(|&a| {
+                let (prev, next) = (per_az[(a + steps - 1) % steps], per_az[(a + 1) % steps]);
+                per_az[a] >= prev && per_az[a] > next
+            })
+            .collect();
+        peaks.sort_by(|&a, &b| per_az[b].total_cmp(&per_az[a]));
+        let far = (SIDELOBE_SEPARATION_DEG).to_radians();
+        let mut rivals = [None; RIVALS];
+        let mut taken = vec![az];
+        for a in peaks {
+            let Some(slot) = rivals.iter_mut().find(|r| r.is_none()) else {
+                break;
+            };
+            let (raz, _, v) = refine(a);
+            if taken.iter().all(|&t| angle_diff(raz, t).abs() > far) {
+                *slot = Some((wrap_pi(raz), v));
+                taken.push(raz);
+            }
         }
-        let (az, el, coherence) = best;
         let sidelobe = per_az
             .iter()
             .enumerate()
@@ -415,8 +426,84 @@ impl DirectionAccumulator {
             level_db,
             distance_m: cfg.distance.distance_m(coherence, level_db),
             channels,
+            rivals,
         })
     }
+}
+
+/// One frame's bins around its whistle peak: the window [`DirectionAccumulator::add`] phases
+/// and the frame's whistle power.
+#[derive(Debug, Clone)]
+struct PeakWindow {
+    lo: usize,
+    hi: usize,
+    /// Mean power of the healthy channels per band bin (set within `lo..=hi`).
+    power: [f32; BAND_BINS],
+    /// Bins below this carry noise, not the whistle.
+    floor: f32,
+    channels: usize,
+    healthy: usize,
+}
+
+impl PeakWindow {
+    fn of(
+        cfg: &DirectionConfig,
+        band: &[BandBins],
+        used_mask: u8,
+        peak_bin: Option<u16>,
+    ) -> Option<PeakWindow> {
+        let peak = usize::from(peak_bin?);
+        let n = band.len().min(MAX_CHANNELS).min(cfg.mics.positions.len());
+        if !(BAND_LO_BIN..BAND_LO_BIN + BAND_BINS).contains(&peak) || n < 2 {
+            return None;
+        }
+        let centre = peak - BAND_LO_BIN;
+        let lo = centre.saturating_sub(cfg.peak_halfwidth_bins);
+        let hi = (centre + cfg.peak_halfwidth_bins).min(BAND_BINS - 1);
+        // Sum of the healthy channels' power per bin of the window; bins far below its
+        // strongest carry noise, not the whistle.
+        let healthy = |c: usize| used_mask >> c & 1 == 1;
+        let mut power = [0.0f32; BAND_BINS];
+        for (b, p) in power.iter_mut().enumerate().take(hi + 1).skip(lo) {
+            *p = (0..n)
+                .filter(|&c| healthy(c))
+                .map(|c| band[c][b][0] * band[c][b][0] + band[c][b][1] * band[c][b][1])
+                .sum();
+        }
+        let strongest = power[lo..=hi].iter().copied().fold(0.0f32, f32::max);
+        if strongest <= 0.0 || !strongest.is_finite() {
+            return None;
+        }
+        Some(PeakWindow {
+            lo,
+            hi,
+            power,
+            floor: strongest * 10f32.powf(-cfg.bin_floor_db / 10.0),
+            channels: n,
+            healthy: (0..n).filter(|&c| healthy(c)).count().max(1),
+        })
+    }
+
+    /// The whistle's power in the window per healthy microphone.
+    fn whistle_power(&self) -> f64 {
+        let sum: f64 = self.power[self.lo..=self.hi]
+            .iter()
+            .filter(|&&p| p >= self.floor)
+            .map(|&p| f64::from(p))
+            .sum();
+        sum / self.healthy as f64
+    }
+}
+
+/// The whistle's power at a frame's peak bins per healthy microphone (the quantity
+/// [`Direction::level_db`] averages), or `None` where the frame has no usable peak.
+pub fn frame_power(
+    cfg: &DirectionConfig,
+    band: &[BandBins],
+    used_mask: u8,
+    peak_bin: Option<u16>,
+) -> Option<f32> {
+    PeakWindow::of(cfg, band, used_mask, peak_bin).map(|w| w.whistle_power() as f32)
 }
 
 /// One (pair, bin) of the steered response: the pair's baseline scaled by the bin's wave

@@ -12,6 +12,7 @@ pub mod manifest;
 pub mod model;
 pub mod offline;
 pub mod plot;
+pub mod split;
 
 use std::path::{Path, PathBuf};
 
@@ -19,6 +20,7 @@ pub use detector::{Config, Debouncer, Events, FrameRef, Fused, Health};
 pub use direction::{Direction, DirectionAccumulator, DirectionConfig, MicArray};
 pub use model::WhistleModel;
 use refsense_msgs::WhistleEvent;
+pub use split::{Resplitter, SplitConfig};
 
 /// The shipped model in this source tree (tests, benchmarks, examples; the binary looks it up
 /// at run time: [`model_path`]).
@@ -82,8 +84,12 @@ pub struct Detector {
     pub model: WhistleModel,
     pub config: Config,
     pub direction_config: DirectionConfig,
+    pub split_config: SplitConfig,
     debouncer: Debouncer,
     direction: DirectionAccumulator,
+    /// The open whistle's direction once its first frames are in.
+    first: Option<Direction>,
+    splitter: Resplitter,
     probs: Vec<f32>,
 }
 
@@ -94,7 +100,10 @@ impl Detector {
             model,
             config,
             direction_config: DirectionConfig::default(),
+            split_config: SplitConfig::default(),
             direction: DirectionAccumulator::new(),
+            first: None,
+            splitter: Resplitter::new(),
             probs: Vec::with_capacity(detector::MAX_CHANNELS),
         }
     }
@@ -118,6 +127,8 @@ impl Detector {
         if self.debouncer.took_frame() {
             if self.debouncer.event_frames() == 1 {
                 self.direction.reset();
+                self.splitter.reset();
+                self.first = None;
             }
             self.direction.add(
                 &self.direction_config,
@@ -125,11 +136,47 @@ impl Detector {
                 fused.used_mask,
                 fused.peak_bin,
             );
+            if events.closed.is_none() && self.debouncer.is_active() {
+                self.second_whistle(frame, &fused, &mut events);
+            }
         }
         if let Some(e) = events.onset.as_mut() {
             self.locate(e);
         }
         Ok(FrameOutput { fused, events })
+    }
+
+    /// Watches the open whistle for a second one that starts while it sounds
+    /// ([`split`]): when one does, the open whistle ends there (`events.closed`) and the
+    /// second is announced (`events.onset`) with its own direction.
+    fn second_whistle(&mut self, frame: &FrameRef, fused: &Fused, events: &mut Events) {
+        let dcfg = &self.direction_config;
+        if self.first.is_none() && self.direction.frames() >= dcfg.max_frames {
+            self.first = self.direction.estimate(dcfg);
+        }
+        let outcome = self.splitter.frame(
+            &self.split_config,
+            dcfg,
+            self.first.as_ref(),
+            fused.start_ns,
+            frame.band,
+            fused.used_mask,
+            fused.peak_bin,
+        );
+        match outcome {
+            split::Outcome::Nothing => {}
+            split::Outcome::Started => self.debouncer.probe_begin(fused),
+            split::Outcome::Dropped => self.debouncer.probe_drop(),
+            split::Outcome::Split { .. } => {
+                if let Some((mut ended, onset)) = self.debouncer.split() {
+                    self.locate(&mut ended);
+                    std::mem::swap(&mut self.direction, self.splitter.candidate_direction_mut());
+                    self.first = self.direction.estimate(&self.direction_config);
+                    events.closed = Some(ended);
+                    events.onset = Some(onset);
+                }
+            }
+        }
     }
 
     /// Writes the direction and distance of the frames accumulated so far into `e`.
@@ -140,6 +187,16 @@ impl Detector {
             e.coherence = d.coherence;
             e.level_db = d.level_db;
             e.distance_m = d.distance_m;
+            e.set_rivals(d.rivals.iter().flatten().map(|&(az, v)| {
+                (
+                    az,
+                    if d.coherence > 0.0 {
+                        v / d.coherence
+                    } else {
+                        0.0
+                    },
+                )
+            }));
         }
     }
 
@@ -159,6 +216,8 @@ impl Detector {
     pub fn reset(&mut self) {
         self.debouncer.reset();
         self.direction.reset();
+        self.splitter.reset();
+        self.first = None;
     }
 }
 

@@ -67,6 +67,21 @@ struct DetectorArgs {
     /// Frames from a whistle's start that its direction is estimated from (default: 8).
     #[arg(long, global = true)]
     direction_frames: Option<u32>,
+    /// Never split a whistle in two when a second one starts while it sounds (default: split;
+    /// `whistle_inference::split`).
+    #[arg(long, global = true)]
+    no_split: bool,
+    /// A frame this many dB above the frames before it may be a second whistle's onset
+    /// (default: 4).
+    #[arg(long, global = true)]
+    split_jump_db: Option<f32>,
+    /// The second whistle's first frames must stay this many dB above the level before it
+    /// (default: 2).
+    #[arg(long, global = true)]
+    split_sustain_db: Option<f32>,
+    /// ... and its direction this many degrees from the first whistle's (default: 25).
+    #[arg(long, global = true)]
+    split_turn_deg: Option<f32>,
 }
 
 fn parse_triple(s: &str) -> Result<[f32; 3], String> {
@@ -113,6 +128,11 @@ impl DetectorArgs {
         if let Some(n) = self.direction_frames {
             det.direction_config.max_frames = n.max(1);
         }
+        let split = &mut det.split_config;
+        split.enabled = !self.no_split;
+        set(&mut split.onset_jump_db, self.split_jump_db);
+        set(&mut split.sustain_db, self.split_sustain_db);
+        set(&mut split.min_turn_deg, self.split_turn_deg);
         if let Some([a, b, c]) = self.distance_model {
             det.direction_config.distance.a = a;
             det.direction_config.distance.b = b;

@@ -33,6 +33,10 @@ pub struct Event {
     pub level_db: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub distance_m: Option<f32>,
+    /// The next best directions (side lobes), strongest first: [azimuth deg, response as a
+    /// fraction of the best direction's].
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub rivals: Vec<[f32; 2]>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -61,6 +65,7 @@ pub fn to_event(e: &refsense_msgs::WhistleEvent, verbose: bool) -> Event {
         coherence: e.azimuth().map(|_| e.coherence),
         level_db: e.azimuth().map(|_| e.level_db),
         distance_m: e.distance(),
+        rivals: e.rivals().map(|(az, v)| [az.to_degrees(), v]).collect(),
     }
 }
 

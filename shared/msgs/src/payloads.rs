@@ -274,7 +274,16 @@ pub struct WhistleEvent {
     /// direction. Falls ~6 dB per doubling of distance, so with the referee's whistle
     /// loudness it gives the distance.
     pub level_db: f32,
-    pub _reserved2: [u32; 2],
+    /// The next best directions, strongest first: side lobes of the steered response more
+    /// than 25 deg from the best direction (on the NAO's small array at whistle pitch a wrong
+    /// bearing is most often one of them). Head frame, units of [`WhistleEvent::RIVAL_RAD`];
+    /// meaningful where `rival_strength > 0`.
+    pub rival_azimuth: [i16; 2],
+    /// Each rival's steered response as a fraction of the best direction's, times 255
+    /// (0 = no rival). These four bytes were reserved (zero) before: a reader built earlier
+    /// ignores them and an earlier writer's events have no rivals, so the type keeps its name.
+    pub rival_strength: [u8; 2],
+    pub _reserved2: u16,
 }
 
 impl WhistleEvent {
@@ -295,6 +304,35 @@ impl WhistleEvent {
     pub fn azimuth(&self) -> Option<f32> {
         (self.direction_confidence > 0.0 && self.azimuth_rad.is_finite())
             .then_some(self.azimuth_rad)
+    }
+
+    /// One unit of `rival_azimuth`: pi / 32767 rad.
+    pub const RIVAL_RAD: f32 = core::f32::consts::PI / 32767.0;
+
+    /// The rival directions as (azimuth rad, strength 0-1 of the best's), strongest first;
+    /// none without a direction.
+    pub fn rivals(&self) -> impl Iterator<Item = (f32, f32)> + '_ {
+        let has = self.azimuth().is_some();
+        self.rival_azimuth
+            .iter()
+            .zip(self.rival_strength)
+            .filter(move |(_, s)| has && *s > 0)
+            .map(|(&a, s)| (f32::from(a) * Self::RIVAL_RAD, f32::from(s) / 255.0))
+    }
+
+    /// Stores up to two rivals (azimuth rad, strength 0-1 of the best's).
+    pub fn set_rivals(&mut self, rivals: impl IntoIterator<Item = (f32, f32)>) {
+        self.rival_azimuth = [0; 2];
+        self.rival_strength = [0; 2];
+        for (k, (az, strength)) in rivals.into_iter().take(2).enumerate() {
+            if !(az.is_finite() && strength.is_finite()) {
+                continue;
+            }
+            let az = (az + core::f32::consts::PI).rem_euclid(2.0 * core::f32::consts::PI)
+                - core::f32::consts::PI;
+            self.rival_azimuth[k] = (az / Self::RIVAL_RAD).round().clamp(-32767.0, 32767.0) as i16;
+            self.rival_strength[k] = (strength.clamp(0.0, 1.0) * 255.0).round().max(1.0) as u8;
+        }
     }
 
     /// The distance estimate in metres, when the event has one.
@@ -604,5 +642,34 @@ mod tests {
         chunk.channel_mut(1).copy_from_slice(&[1.0, 2.0, 3.0, 4.0]);
         assert_eq!(chunk.samples[AUDIO_MAX_FRAMES + 2], 3.0);
         assert_eq!(chunk.channel(0), &[0.0; 4]);
+    }
+
+    #[test]
+    fn whistle_rivals_round_trip_and_need_a_direction() {
+        let mut e = WhistleEvent {
+            azimuth_rad: 0.5,
+            direction_confidence: 0.7,
+            ..WhistleEvent::default()
+        };
+        assert_eq!(e.rivals().count(), 0);
+        e.set_rivals([(-2.0, 0.9), (3.5, 0.4), (1.0, 1.0)]);
+        let r: Vec<(f32, f32)> = e.rivals().collect();
+        assert_eq!(r.len(), 2, "{r:?}");
+        assert!(
+            (r[0].0 + 2.0).abs() < 1e-3 && (r[0].1 - 0.9).abs() < 0.01,
+            "{r:?}"
+        );
+        // 3.5 rad wraps to 3.5 - 2 pi; strengths are clamped to 0-1.
+        assert!(
+            (r[1].0 - (3.5 - 2.0 * core::f32::consts::PI)).abs() < 1e-3,
+            "{r:?}"
+        );
+        e.set_rivals([(f32::NAN, 0.5), (0.2, 2.0)]);
+        let r: Vec<(f32, f32)> = e.rivals().collect();
+        assert_eq!(r.len(), 1, "{r:?}");
+        assert!((r[0].0 - 0.2).abs() < 1e-3 && r[0].1 == 1.0, "{r:?}");
+        // Without a direction there are no rivals either.
+        e.direction_confidence = 0.0;
+        assert_eq!(e.rivals().count(), 0);
     }
 }
