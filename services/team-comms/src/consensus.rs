@@ -61,13 +61,20 @@ impl Agreement {
 pub struct WhistleConsensus {
     config: WhistleConfig,
     detections: Vec<WhistleDetection>,
-    /// Whistles found not to be ours: (supporters, first, last detection time). Repeat copies
-    /// of their announcements, still on the air, must not bring them back.
-    rejected: Vec<(u32, u64, u64)>,
+    /// Detections of whistles found not to be ours: (player, time, sighting). Repeat copies
+    /// of their announcements, still on the air, must not bring them back; a *new* whistle the
+    /// same robot hears right after (ours, starting while the next field's still sounds: the
+    /// detector splits the two) must still count. Their sightings still say where that
+    /// whistle was when other robots agree on it next ([`WhistleConsensus::rejected_sightings`]).
+    rejected: Vec<(u8, u64, Option<Sighting>)>,
 }
 
-/// Rejected whistles remembered at once (a few per 10 s memory at most).
-const MAX_REJECTED: usize = 16;
+/// Rejected detections remembered at once (a few whistles per 10 s memory at most).
+const MAX_REJECTED: usize = 64;
+/// Announcements of one whistle carry its start, so its repeats map to the same local time
+/// within the clock estimate's jitter; a second whistle one robot hears starts at least 12
+/// frames (128 ms) after the first (`whistle_inference::split`).
+const SAME_WHISTLE_NS: u64 = 60 * crate::time::NS_PER_MS;
 
 impl WhistleConsensus {
     pub fn new(config: WhistleConfig) -> Self {
@@ -112,7 +119,28 @@ impl WhistleConsensus {
     pub fn is_rejected(&self, player: u8, t_ns: u64) -> bool {
         self.rejected
             .iter()
-            .any(|&(m, from, to)| m & bit(player) != 0 && (from..=to).contains(&t_ns))
+            .any(|&(p, t, _)| p == player && t.abs_diff(t_ns) <= SAME_WHISTLE_NS)
+    }
+
+    /// The sightings of rejected detections within the window of `t_ns`, of players not in
+    /// `except` (bit = player - 1), each player's newest: an agreement of other robots on the
+    /// same whistle is judged with them too, so a whistle found off our field is not given a
+    /// fresh chance with every new pair of robots that heard it.
+    pub fn rejected_sightings(&self, t_ns: u64, except: u32) -> Vec<(u8, Sighting)> {
+        let window = ms(self.config.window_ms);
+        let mut out: Vec<(u8, u64, Sighting)> = Vec::new();
+        for &(p, t, s) in &self.rejected {
+            let Some(s) = s else { continue };
+            if except & bit(p) != 0 || t.abs_diff(t_ns) > window {
+                continue;
+            }
+            match out.iter_mut().find(|o| o.0 == p) {
+                Some(o) if o.1 < t => *o = (p, t, s),
+                Some(_) => {}
+                None => out.push((p, t, s)),
+            }
+        }
+        out.into_iter().map(|(p, _, s)| (p, s)).collect()
     }
 
     pub fn forget_before(&mut self, t_ns: u64) {
@@ -128,15 +156,18 @@ impl WhistleConsensus {
     /// turned out not to be ours).
     pub fn forget_agreement(&mut self, a: &Agreement) {
         let window = ms(self.config.window_ms);
-        if self.rejected.len() >= MAX_REJECTED {
-            self.rejected.remove(0);
-        }
-        self.rejected
-            .push((a.supporters, a.time_ns, a.time_ns + window));
+        let rejected = &mut self.rejected;
         self.detections.retain(|d| {
-            !(a.supporters & bit(d.player) != 0
+            let gone = a.supporters & bit(d.player) != 0
                 && d.time_ns >= a.time_ns
-                && d.time_ns <= a.time_ns + window)
+                && d.time_ns <= a.time_ns + window;
+            if gone {
+                if rejected.len() >= MAX_REJECTED {
+                    rejected.remove(0);
+                }
+                rejected.push((d.player, d.time_ns, d.sighting));
+            }
+            !gone
         });
     }
 
@@ -144,7 +175,7 @@ impl WhistleConsensus {
     pub fn expire(&mut self, now_ns: u64) {
         self.detections
             .retain(|d| d.time_ns + KEEP_NS >= now_ns || d.time_ns > now_ns);
-        self.rejected.retain(|r| r.2 + KEEP_NS >= now_ns);
+        self.rejected.retain(|r| r.1 + KEEP_NS >= now_ns);
     }
 
     /// Distinct robots needed with `active` robots on the field.
@@ -274,6 +305,65 @@ mod tests {
         assert_eq!(a.supporters, 0b101);
         assert_eq!(a.time_ns, 1_000_000 * NS_PER_MS);
         assert!((a.confidence - 0.98).abs() < 1e-4);
+    }
+
+    #[test]
+    fn a_rejected_whistle_stays_rejected_but_the_next_one_from_the_same_robots_counts() {
+        let mut c = WhistleConsensus::new(WhistleConfig::default());
+        c.add(det(3, 0, 0.9, 4, 4));
+        c.add(det(1, 10, 0.9, 4, 4));
+        let a = c.agreement(ALL5, 0).unwrap();
+        c.forget_agreement(&a);
+        assert_eq!(c.agreement(ALL5, 0), None);
+        // Repeat copies of the same announcements (the same start, a few ms of clock jitter)
+        // do not bring it back...
+        c.add(det(3, 4, 0.9, 4, 4));
+        c.add(det(1, 6, 0.9, 4, 4));
+        assert_eq!(c.agreement(ALL5, 0), None);
+        assert!(c.is_rejected(3, 1_000_000 * NS_PER_MS + 30 * NS_PER_MS));
+        // ... but a second whistle the same robots hear 300 ms later (ours, split from the
+        // next field's that was still sounding) is a new detection and agrees.
+        assert!(!c.is_rejected(3, 1_000_000 * NS_PER_MS + 300 * NS_PER_MS));
+        c.add(det(3, 300, 0.9, 4, 4));
+        c.add(det(1, 310, 0.9, 4, 4));
+        let b = c.agreement(ALL5, 0).expect("the second whistle counts");
+        assert_eq!(b.supporters, 0b101);
+        assert_eq!(b.time_ns, 1_000_000 * NS_PER_MS + 300 * NS_PER_MS);
+    }
+
+    #[test]
+    fn rejected_sightings_still_say_where_the_whistle_was_for_the_next_agreement() {
+        let seen = |player: u8, t_ms: u64, bearing: f32| WhistleDetection {
+            sighting: Some(Sighting {
+                x_m: 0.0,
+                y_m: f32::from(player),
+                bearing_rad: bearing,
+                distance_m: None,
+                direction_confidence: 0.3,
+            }),
+            ..det(player, t_ms, 0.9, 4, 4)
+        };
+        let mut c = WhistleConsensus::new(WhistleConfig::default());
+        c.add(seen(1, 0, 0.1));
+        c.add(seen(2, 20, 0.2));
+        c.add(det(4, 30, 0.9, 4, 4));
+        let a = c.agreement(0b11, 0).unwrap();
+        assert_eq!(a.supporters, 0b11);
+        c.forget_agreement(&a);
+        let t = 1_000_000 * NS_PER_MS + 200 * NS_PER_MS;
+        // Players 1 and 2's sightings, for an agreement of others within the window...
+        let mut got: Vec<(u8, f32)> = c
+            .rejected_sightings(t, 0b1100)
+            .iter()
+            .map(|(p, s)| (*p, s.bearing_rad))
+            .collect();
+        got.sort_by_key(|g| g.0);
+        assert_eq!(got, [(1, 0.1), (2, 0.2)]);
+        // ... not those of the agreement's own supporters (their newer detection is another
+        // whistle), nor outside the window, nor of detections without a sighting.
+        assert_eq!(c.rejected_sightings(t, 0b0011).len(), 0);
+        assert_eq!(c.rejected_sightings(t + 2_000 * NS_PER_MS, 0).len(), 0);
+        assert!(c.rejected_sightings(t, 0b0010).iter().all(|(p, _)| *p == 1));
     }
 
     #[test]

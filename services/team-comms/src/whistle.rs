@@ -235,6 +235,16 @@ impl WhistlePolicy {
                     sightings.push(r.sighting);
                 }
             }
+            // Robots whose agreement on this whistle was rejected a moment ago: what they
+            // heard still says where it was.
+            for (p, s) in self
+                .consensus
+                .rejected_sightings(a.time_ns, a.supporters | relayed_players)
+            {
+                if active_mask & crate::consensus::bit(p) != 0 {
+                    sightings.push(s);
+                }
+            }
             match self.sources.judge_team(&sightings) {
                 WhistleVerdict::Ours => {
                     outcome.agreement = Some(a);

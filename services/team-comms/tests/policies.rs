@@ -768,10 +768,9 @@ in_both_leagues! {
 
 in_both_leagues! {
     fn bearings_that_cross_off_the_field_cancel_the_agreement(league) {
-        // Two bare bearings (no distances) leave 0.7 % of the shipped posterior on our field
-        // for this whistle, above the shipped 0.5 %: this team chose the stricter 1 %
-        // (`field.team_min_ours`).
-        let mut sim = Sim::new_in(league, 3, |c| c.field.team_min_ours = 0.01);
+        // Two bare bearings (no distances) leave 0.7 % of the posterior on our field for this
+        // whistle, below the shipped 2 % (`field.team_min_ours`).
+        let mut sim = Sim::new_in(league, 3, |_| {});
         sim.set_state(State::Set);
         // Both robots mid-field; the whistle is at (0, 9): two fields over to the left. Without a
         // distance estimate each bearing alone stays on our field; their crossing does not.
@@ -1222,13 +1221,11 @@ fn hsl_a_relayed_bearing_puts_a_next_field_whistle_off_our_field_for_a_robot_tha
         direction_confidence: 0.8,
     };
     let run = |relay: bool| {
-        let mut c = Config {
+        let c = Config {
             player_number: 3,
             players_per_team: 3,
             ..config(League::Hsl2026)
         };
-        // Two bare bearings: the stricter operating point of the test above.
-        c.field.team_min_ours = 0.01;
         let mut r = TeamComms::new(c);
         let mut gc = ControlPacket::new_game_in(League::Hsl2026, TEAM, OPPONENT, 3);
         gc.state = State::Set;

@@ -127,6 +127,18 @@ pub struct RobotResult {
     /// Its sighting of that event (what its announcement would carry).
     #[serde(skip)]
     pub sighting: Option<Sighting>,
+    /// Every event of its recording over the scene's whistle, in time order, with its own
+    /// test: a whistle the detector split in two (another field's, then ours) is two.
+    #[serde(skip)]
+    pub heard: Vec<Heard>,
+}
+
+/// One event a robot heard over the scene's whistle, judged as team-comms judges it.
+#[derive(Debug, Clone, Copy)]
+pub struct Heard {
+    pub start_s: f64,
+    pub kept: bool,
+    pub sighting: Option<Sighting>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -187,23 +199,35 @@ fn judge(gate: &WhistleGate, robot: &Pose2, e: &Event) -> (bool, Option<Sighting
     (ours, sighting)
 }
 
-/// Every robot's view of a multi-robot scene, robot 0's event already detected.
+/// Every robot's view of a multi-robot scene, robot 0's events already detected.
 fn robot_views(
     det: &mut Detector,
     dir: &Path,
     s: &Scene,
     gate: &WhistleGate,
-    robot0: Option<&Event>,
+    robot0: &[Event],
 ) -> anyhow::Result<Vec<RobotResult>> {
     let mut out = Vec::with_capacity(s.robots.len());
     for (k, r) in s.robots.iter().enumerate() {
-        let event = if k == 0 {
-            robot0.cloned()
+        let report;
+        let events = if k == 0 {
+            robot0
         } else {
-            let report = detect_file(det, &dir.join(&r.file), false)?;
-            target_event(&report.events, r.whistle_start_s, r.whistle_end_s).cloned()
+            report = detect_file(det, &dir.join(&r.file), false)?;
+            &report.events[..]
         };
+        let event = target_event(events, r.whistle_start_s, r.whistle_end_s).cloned();
         let judged = event.as_ref().map(|e| judge(gate, &r.robot, e));
+        let heard = overlapping(events, r.whistle_start_s, r.whistle_end_s)
+            .map(|e| {
+                let (kept, sighting) = judge(gate, &r.robot, e);
+                Heard {
+                    start_s: e.start_s,
+                    kept,
+                    sighting,
+                }
+            })
+            .collect();
         out.push(RobotResult {
             x_m: r.robot.x,
             y_m: r.robot.y,
@@ -213,33 +237,64 @@ fn robot_views(
             event,
             kept: judged.map(|j| j.0),
             sighting: judged.and_then(|j| j.1),
+            heard,
         });
     }
     Ok(out)
 }
 
 /// Whether the team acts on one multi-robot scene's whistle, as team-comms decides with
-/// `team_robots` robots on the field (the scene's first ones): each robot's own test; the
-/// team agrees as soon as two keepers' detections are in (the two whose events start first),
-/// and the team's posterior over those two sightings decides. `None` when fewer than two
-/// robots detected it (no team decision to make).
+/// `team_robots` robots on the field (the scene's first ones). Each robot's events over the
+/// whistle reach the team in the order they started, those its own test kept; a robot's
+/// newer event replaces its older one. As soon as two robots hold one, they agree and the
+/// team's posterior over their two sightings decides: ours, the team acts; not ours, both
+/// are forgotten and the next events may still agree (our referee's whistle, split from the
+/// next field's that was still sounding). `None` when fewer than two robots detected the
+/// whistle (no team decision to make).
 fn team_verdict(gate: &WhistleGate, views: &[RobotResult], team_robots: usize) -> Option<bool> {
     let views = &views[..views.len().min(team_robots)];
     if views.iter().filter(|v| v.event.is_some()).count() < 2 {
         return None;
     }
-    let mut keepers: Vec<(f64, Option<Sighting>)> = views
+    let mut heard: Vec<(usize, &Heard)> = views
         .iter()
-        .filter(|v| v.kept == Some(true))
-        .filter_map(|v| Some((v.event.as_ref()?.start_s, v.sighting)))
+        .enumerate()
+        .flat_map(|(k, v)| v.heard.iter().filter(|h| h.kept).map(move |h| (k, h)))
         .collect();
-    if keepers.len() < 2 {
-        return Some(false);
-    }
     // Stable: robots with the same onset in scene order.
-    keepers.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let sightings: Vec<Sighting> = keepers[..2].iter().filter_map(|k| k.1).collect();
-    Some(gate.check_team(&sightings) == WhistleVerdict::Ours)
+    heard.sort_by(|a, b| a.1.start_s.total_cmp(&b.1.start_s));
+    let mut held: Vec<(usize, &Heard)> = Vec::new();
+    let mut rejected: Vec<(usize, &Heard)> = Vec::new();
+    for (k, h) in heard {
+        held.retain(|(r, _)| *r != k);
+        held.push((k, h));
+        if held.len() >= 2 {
+            // The agreement's sightings, and those of rejected detections of other robots:
+            // they still say where this whistle was.
+            let sightings: Vec<Sighting> = held
+                .iter()
+                .chain(
+                    rejected
+                        .iter()
+                        .filter(|(r, _)| held.iter().all(|(k, _)| k != r)),
+                )
+                .filter_map(|(_, h)| h.sighting)
+                .collect();
+            if gate.check_team(&sightings) == WhistleVerdict::Ours {
+                return Some(true);
+            }
+            rejected.retain(|(r, _)| held.iter().all(|(k, _)| k != r));
+            rejected.append(&mut held);
+        }
+    }
+    Some(false)
+}
+
+/// The events that overlap the interval (with 0.1 s either side), in time order.
+fn overlapping(events: &[Event], start: f64, end: f64) -> impl Iterator<Item = &Event> {
+    events
+        .iter()
+        .filter(move |e| e.end_s.min(end + 0.1) - e.start_s.max(start - 0.1) > 0.0)
 }
 
 fn read_scenes(path: &Path) -> anyhow::Result<Vec<Scene>> {
@@ -269,10 +324,8 @@ fn read_scenes(path: &Path) -> anyhow::Result<Vec<Scene>> {
 
 /// The event that overlaps the scene's whistle most.
 fn target_event(events: &[Event], start: f64, end: f64) -> Option<&Event> {
-    events
-        .iter()
+    overlapping(events, start, end)
         .map(|e| (e, e.end_s.min(end + 0.1) - e.start_s.max(start - 0.1)))
-        .filter(|(_, overlap)| *overlap > 0.0)
         .max_by(|a, b| a.1.total_cmp(&b.1))
         .map(|(e, _)| e)
 }
@@ -343,7 +396,7 @@ pub fn evaluate(
         let report = detect_file(det, &dir.join(&s.file), false)?;
         let e = target_event(&report.events, s.whistle_start_s, s.whistle_end_s);
         let views = if s.robots.len() >= 2 {
-            robot_views(det, &dir, s, gate, e)?
+            robot_views(det, &dir, s, gate, &report.events)?
         } else {
             Vec::new()
         };
@@ -556,9 +609,11 @@ mod tests {
                 coherence: Some(0.5),
                 level_db: Some(-30.0),
                 distance_m: Some(dx.hypot(dy)),
+                rivals: Vec::new(),
             }),
             kept: None,
             sighting: None,
+            heard: Vec::new(),
         };
         judged(&mut v);
         v
@@ -574,6 +629,16 @@ mod tests {
         let j = v.event.as_ref().map(|e| judge(&default_gate(), &pose, e));
         v.kept = j.map(|j| j.0);
         v.sighting = j.and_then(|j| j.1);
+        v.heard = v
+            .event
+            .iter()
+            .zip(j)
+            .map(|(e, (kept, sighting))| Heard {
+                start_s: e.start_s,
+                kept,
+                sighting,
+            })
+            .collect();
     }
 
     #[test]
@@ -617,6 +682,31 @@ mod tests {
         e.distance_m = Some(12.0);
         judged(&mut far[0]);
         assert_eq!(team_verdict(&gate, &far, 7), Some(false));
+    }
+
+    #[test]
+    fn after_the_next_fields_whistle_is_rejected_ours_split_from_it_still_counts() {
+        let gate = default_gate();
+        let robots = [(-2.0, -2.5), (3.0, -1.0), (0.0, 3.0)];
+        // Each robot first hears the next field's whistle (kept alone: unsure bearings), then
+        // ours, which the detector split from it.
+        let both = |ours_too: bool| -> Vec<RobotResult> {
+            robots
+                .iter()
+                .enumerate()
+                .map(|(k, &(x, y))| {
+                    let first = view(x, y, (11.9, 1.0), 1.0 + 0.01 * k as f64, 0.2);
+                    let mut v = view(x, y, (2.0, -3.0), 1.5 + 0.01 * k as f64, 0.2);
+                    v.heard.insert(0, first.heard[0]);
+                    if !ours_too {
+                        v.heard.truncate(1);
+                    }
+                    v
+                })
+                .collect()
+        };
+        assert_eq!(team_verdict(&gate, &both(true), 7), Some(true));
+        assert_eq!(team_verdict(&gate, &both(false), 7), Some(false));
     }
 
     #[test]

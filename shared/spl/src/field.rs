@@ -145,8 +145,9 @@ pub struct WhistleGate {
 /// must be that the whistle was on our field.
 ///
 /// The defaults were chosen on the fit half of the simulated hall's 7-robot scenes
-/// (`models/whistle/hall/README.md`, "The team's posterior"); nothing was chosen on the test
-/// half.
+/// (`models/whistle/hall/README.md`, "The team's posterior"; `min_ours` 0.02 in "Two whistles
+/// heard as one": the most rejection with every own whistle acted on); nothing was chosen on
+/// the test half.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TeamModel {
     /// Chance that a robot's bearing points at the whistle; otherwise it points anywhere.
@@ -177,7 +178,7 @@ impl Default for TeamModel {
             loudness_sigma: 0.4,
             extent_m: 25.0,
             step_m: 0.5,
-            min_ours: 0.005,
+            min_ours: 0.02,
         }
     }
 }
