@@ -255,18 +255,24 @@ mod tests {
         d.to_radians()
     }
 
-    #[test]
-    fn a_louder_whistle_from_elsewhere_starting_during_ours_splits_it() {
+    /// Ours from 60 deg throughout; a whistle 3x louder from -100 deg in frames `during`
+    /// (the frame's peak bin is the louder whistle's).
+    fn ours_and_theirs(during: std::ops::Range<usize>) -> impl Fn(usize, &mut [BandBins]) -> usize {
         let mics = MicArray::nao();
-        let (out, second) = run(&SplitConfig::default(), 40, |k, band| {
+        move |k, band| {
             add_source(band, &mics, deg(60.0), 1.0, 10);
-            if k >= 20 {
+            if during.contains(&k) {
                 add_source(band, &mics, deg(-100.0), 3.0, 30);
                 30
             } else {
                 10
             }
-        });
+        }
+    }
+
+    #[test]
+    fn a_louder_whistle_from_elsewhere_starting_during_ours_splits_it() {
+        let (out, second) = run(&SplitConfig::default(), 40, ours_and_theirs(20..40));
         assert_eq!(out[20], Outcome::Started, "{out:?}");
         let splits: Vec<_> = out
             .iter()
@@ -308,18 +314,9 @@ mod tests {
 
     #[test]
     fn a_short_burst_from_elsewhere_is_not_a_second_whistle() {
-        // Two loud frames from elsewhere, then ours alone again: the candidate's frames are
-        // not louder on average than ours before it.
-        let mics = MicArray::nao();
-        let (out, _) = run(&SplitConfig::default(), 50, |k, band| {
-            add_source(band, &mics, deg(60.0), 1.0, 10);
-            if (20..22).contains(&k) {
-                add_source(band, &mics, deg(-100.0), 3.0, 30);
-                30
-            } else {
-                10
-            }
-        });
+        // Two loud frames from elsewhere, then ours alone again: most of the candidate's
+        // frames (their median) are not louder than ours before it.
+        let (out, _) = run(&SplitConfig::default(), 50, ours_and_theirs(20..22));
         assert_eq!(out[20], Outcome::Started, "{out:?}");
         assert!(
             !out.iter().any(|o| matches!(o, Outcome::Split { .. })),
@@ -329,33 +326,15 @@ mod tests {
 
     #[test]
     fn nothing_splits_before_the_first_direction_is_complete_or_when_off() {
-        let mics = MicArray::nao();
-        let source = |k: usize, band: &mut [BandBins]| {
-            add_source(band, &mics, deg(60.0), 1.0, 10);
-            if k >= 5 {
-                add_source(band, &mics, deg(-100.0), 3.0, 30);
-                30
-            } else {
-                10
-            }
-        };
         // The louder whistle starts at frame 5, before the first 8 frames are in: the level
         // history has moved on by then, so it is one whistle (its direction is the first's).
-        let (out, _) = run(&SplitConfig::default(), 40, source);
+        let (out, _) = run(&SplitConfig::default(), 40, ours_and_theirs(5..40));
         assert!(out.iter().all(|o| *o == Outcome::Nothing), "{out:?}");
         let off = SplitConfig {
             enabled: false,
             ..SplitConfig::default()
         };
-        let (out, _) = run(&off, 40, |k, band| {
-            add_source(band, &mics, deg(60.0), 1.0, 10);
-            if k >= 20 {
-                add_source(band, &mics, deg(-100.0), 3.0, 30);
-                30
-            } else {
-                10
-            }
-        });
+        let (out, _) = run(&off, 40, ours_and_theirs(20..40));
         assert!(out.iter().all(|o| *o == Outcome::Nothing), "{out:?}");
     }
 }
