@@ -1,9 +1,10 @@
 //! The whole whistle path per 4-channel frame, single thread: STFT (`FeatureStream`) + the
 //! shipped CKCNN on all four channels + fusion + debounce, with the direction estimate (the
-//! PHAT cross spectra of every whistle frame and the SRP search at each event's onset and end)
-//! and without it (the frames carry no phase band, as before the direction existed), measured
-//! side by side in one run, interleaved, on the demo scene (crowd, gear whine, beep, whistles;
-//! 4 microphones with the head's inter-mic delays).
+//! PHAT cross spectra of every whistle frame and the SRP search at each event's onset and end,
+//! and the splitter's watch for a second whistle), with the splitter off, and without any
+//! direction (the frames carry no phase band, as before the direction existed), measured side
+//! by side in one run, interleaved, on the demo scene (crowd, gear whine, beep, whistles; 4
+//! microphones with the head's inter-mic delays).
 //!
 //! Prints a table of medians over repeated passes of the scene (per frame = pass time / frames)
 //! and the ratio, then the criterion groups.
@@ -62,19 +63,26 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 fn summary(audio: &[Vec<f32>]) {
     let mut with = Detector::load(DEFAULT_MODEL).unwrap();
+    let mut unsplit = Detector::load(DEFAULT_MODEL).unwrap();
+    unsplit.split_config.enabled = false;
     let mut without = Detector::load(DEFAULT_MODEL).unwrap();
     let (frames, events, located) = pass(&mut with, audio, true);
+    let (_, events_unsplit, located_unsplit) = pass(&mut unsplit, audio, true);
     let (_, events_without, located_without) = pass(&mut without, audio, false);
-    let (mut a, mut b) = (Vec::new(), Vec::new());
+    let (mut a, mut u, mut b) = (Vec::new(), Vec::new(), Vec::new());
+    let per_frame = |s: Instant| s.elapsed().as_secs_f64() * 1e6 / frames as f64;
     for _ in 0..15 {
         let s = Instant::now();
         std::hint::black_box(pass(&mut with, audio, true));
-        a.push(s.elapsed().as_secs_f64() * 1e6 / frames as f64);
+        a.push(per_frame(s));
+        let s = Instant::now();
+        std::hint::black_box(pass(&mut unsplit, audio, true));
+        u.push(per_frame(s));
         let s = Instant::now();
         std::hint::black_box(pass(&mut without, audio, false));
-        b.push(s.elapsed().as_secs_f64() * 1e6 / frames as f64);
+        b.push(per_frame(s));
     }
-    let (ma, mb) = (median(a), median(b));
+    let (ma, mu, mb) = (median(a), median(u), median(b));
     println!(
         "\nwhistle path, {} channels, {frames} frames per pass, 15 interleaved passes",
         audio.len()
@@ -82,12 +90,14 @@ fn summary(audio: &[Vec<f32>]) {
     println!("| path | median per 4-channel frame | events (with a direction) |");
     println!("|---|---|---|");
     println!(
-        "| STFT + CKCNN + fusion + debounce + direction | {ma:.1} µs | {events} ({located}) |"
+        "| STFT + CKCNN + fusion + debounce + direction + splitter | {ma:.1} µs | {events} ({located}) |"
     );
+    println!("| the same, splitter off | {mu:.1} µs | {events_unsplit} ({located_unsplit}) |");
     println!(
         "| STFT + CKCNN + fusion + debounce, no direction | {mb:.1} µs | {events_without} ({located_without}) |"
     );
-    println!("| ratio with / without | {:.3} | |\n", ma / mb);
+    println!("| ratio with / without direction | {:.3} | |", ma / mb);
+    println!("| ratio splitter on / off | {:.3} | |\n", ma / mu);
 }
 
 fn bench(c: &mut Criterion) {
