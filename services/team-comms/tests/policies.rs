@@ -833,6 +833,33 @@ in_both_leagues! {
 }
 
 in_both_leagues! {
+    fn our_whistle_split_off_after_the_next_fields_counts_within_the_same_second(league) {
+        // The next field's whistle, then ours 300 ms later while it still sounds (whistle-
+        // inference splits the two): within the consensus window of the rejected agreement.
+        // Before the rejection memory was per detection, its robots stayed shut out for the
+        // whole window and the team missed our kick-off.
+        let mut sim = Sim::new_in(league, 3, |_| {});
+        sim.set_state(State::Set);
+        let robots = [(1, -2.0, -2.5), (2, 3.0, -1.0), (3, 0.0, 3.0)];
+        for (p, x, y) in robots {
+            sim.pose(p, x, y, 0.0);
+        }
+        let hear = |sim: &mut Sim, (tx, ty): (f32, f32)| {
+            for (p, x, y) in robots {
+                let azimuth = (ty - y).atan2(tx - x).to_degrees();
+                sim.whistle_heard(p, azimuth, (tx - x).hypot(ty - y), 0.2);
+            }
+        };
+        hear(&mut sim, (11.9, 1.0));
+        sim.run_for(300 * NS_PER_MS);
+        assert!(sim.all_in(GameState::Set), "the next field's whistle moved the team");
+        hear(&mut sim, (2.0, -3.0));
+        sim.run_for(500 * NS_PER_MS);
+        assert!(sim.all_in(GameState::Playing), "our whistle was lost");
+    }
+}
+
+in_both_leagues! {
     fn without_a_pose_only_an_implausible_distance_rejects_and_status_reports_the_pose(league) {
         let mut sim = Sim::new_in(league, 2, |_| {});
         sim.set_state(State::Set);
