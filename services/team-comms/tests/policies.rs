@@ -860,6 +860,32 @@ in_both_leagues! {
 }
 
 in_both_leagues! {
+    fn a_rejected_whistle_gets_no_fresh_chance_from_the_next_pair_of_robots(league) {
+        // Robots 1 and 2 place the next field's whistle at (11.9, 1) and their agreement is
+        // rejected. Robots 3 and 4 hear it 100 ms later with bare bearings along y = 1: alone
+        // those leave 7.5 % of the posterior on our field (ours), with 1 and 2's sightings
+        // 0.01 %. The team stays in SET.
+        let mut sim = Sim::new_in(league, 4, |_| {});
+        sim.set_state(State::Set);
+        let target = (11.9f32, 1.0f32);
+        let robots = [(1, -2.0, -2.5), (2, 3.0, -1.0), (3, -4.0, 1.0), (4, -1.0, 0.8)];
+        for (p, x, y) in robots {
+            sim.pose(p, x, y, 0.0);
+        }
+        for (k, (p, x, y)) in robots.into_iter().enumerate() {
+            if k == 2 {
+                sim.run_for(100 * NS_PER_MS);
+            }
+            let azimuth = (target.1 - y).atan2(target.0 - x).to_degrees();
+            let distance = if k < 2 { (target.0 - x).hypot(target.1 - y) } else { 0.0 };
+            sim.whistle_heard(p, azimuth, distance, 0.2);
+        }
+        sim.run_for(500 * NS_PER_MS);
+        assert!(sim.all_in(GameState::Set), "the next pair moved the team");
+    }
+}
+
+in_both_leagues! {
     fn without_a_pose_only_an_implausible_distance_rejects_and_status_reports_the_pose(league) {
         let mut sim = Sim::new_in(league, 2, |_| {});
         sim.set_state(State::Set);
