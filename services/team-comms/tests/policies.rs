@@ -800,62 +800,51 @@ in_both_leagues! {
     }
 }
 
+/// Three robots whose direction finder is unsure (0.2, below a lone robot's floor of 0.5):
+/// alone, each keeps the whistle (its distance fits our field). Together their bearings and
+/// distances meet on the next field at (11.9, 1): the team stays in SET, whichever two of
+/// them agree first (no two stand in line with the whistle). `gap_ms` later the same robots
+/// hear our referee at (2, -3): ours, the team plays.
+fn unsure_robots_reject_the_next_field_then_hear_ours(league: League, gap_ms: u64) {
+    let mut sim = Sim::new_in(league, 3, |_| {});
+    sim.set_state(State::Set);
+    let robots = [(1, -2.0, -2.5), (2, 3.0, -1.0), (3, 0.0, 3.0)];
+    for (p, x, y) in robots {
+        sim.pose(p, x, y, 0.0);
+    }
+    let hear = |sim: &mut Sim, (tx, ty): (f32, f32)| {
+        for (p, x, y) in robots {
+            let azimuth = (ty - y).atan2(tx - x).to_degrees();
+            sim.whistle_heard(p, azimuth, (tx - x).hypot(ty - y), 0.2);
+        }
+    };
+    hear(&mut sim, (11.9, 1.0));
+    sim.run_for(gap_ms * NS_PER_MS);
+    assert!(
+        sim.all_in(GameState::Set),
+        "the next field's whistle moved the team"
+    );
+    for r in &sim.robots {
+        assert_eq!(r.stats.whistles_not_ours, 1, "{:?}", r.stats);
+    }
+    hear(&mut sim, (2.0, -3.0));
+    sim.run_for(500 * NS_PER_MS);
+    assert!(sim.all_in(GameState::Playing), "our whistle was lost");
+}
+
 in_both_leagues! {
     fn unsure_bearings_still_place_the_whistle_for_the_team(league) {
-        // Three robots whose direction finder is unsure (0.2, below a lone robot's floor of
-        // 0.5): alone, each keeps the whistle (its distance fits our field). Together their
-        // bearings and distances meet on the next field at (11.9, 1): the team stays in SET,
-        // whichever two of them agree first (no two stand in line with the whistle).
-        let mut sim = Sim::new_in(league, 3, |_| {});
-        sim.set_state(State::Set);
-        let robots = [(1, -2.0, -2.5), (2, 3.0, -1.0), (3, 0.0, 3.0)];
-        for (p, x, y) in robots {
-            sim.pose(p, x, y, 0.0);
-        }
-        let hear = |sim: &mut Sim, (tx, ty): (f32, f32)| {
-            for (p, x, y) in robots {
-                let azimuth = (ty - y).atan2(tx - x).to_degrees();
-                sim.whistle_heard(p, azimuth, (tx - x).hypot(ty - y), 0.2);
-            }
-        };
-        hear(&mut sim, (11.9, 1.0));
-        sim.run_for(500 * NS_PER_MS);
-        assert!(sim.all_in(GameState::Set), "the next field's whistle moved the team");
-        for r in &sim.robots {
-            assert_eq!(r.stats.whistles_not_ours, 1, "{:?}", r.stats);
-        }
-        // The same unsure robots hearing our referee at (2, -3): ours.
-        sim.run_for(1500 * NS_PER_MS);
-        hear(&mut sim, (2.0, -3.0));
-        sim.run_for(500 * NS_PER_MS);
-        assert!(sim.all_in(GameState::Playing));
+        unsure_robots_reject_the_next_field_then_hear_ours(league, 2_000);
     }
 }
 
 in_both_leagues! {
     fn our_whistle_split_off_after_the_next_fields_counts_within_the_same_second(league) {
-        // The next field's whistle, then ours 300 ms later while it still sounds (whistle-
-        // inference splits the two): within the consensus window of the rejected agreement.
-        // Before the rejection memory was per detection, its robots stayed shut out for the
-        // whole window and the team missed our kick-off.
-        let mut sim = Sim::new_in(league, 3, |_| {});
-        sim.set_state(State::Set);
-        let robots = [(1, -2.0, -2.5), (2, 3.0, -1.0), (3, 0.0, 3.0)];
-        for (p, x, y) in robots {
-            sim.pose(p, x, y, 0.0);
-        }
-        let hear = |sim: &mut Sim, (tx, ty): (f32, f32)| {
-            for (p, x, y) in robots {
-                let azimuth = (ty - y).atan2(tx - x).to_degrees();
-                sim.whistle_heard(p, azimuth, (tx - x).hypot(ty - y), 0.2);
-            }
-        };
-        hear(&mut sim, (11.9, 1.0));
-        sim.run_for(300 * NS_PER_MS);
-        assert!(sim.all_in(GameState::Set), "the next field's whistle moved the team");
-        hear(&mut sim, (2.0, -3.0));
-        sim.run_for(500 * NS_PER_MS);
-        assert!(sim.all_in(GameState::Playing), "our whistle was lost");
+        // Ours 300 ms after the next field's, while it still sounds (whistle-inference splits
+        // the two): within the consensus window of the rejected agreement. Before the
+        // rejection memory was per detection, its robots stayed shut out for the whole window
+        // and the team missed our kick-off.
+        unsure_robots_reject_the_next_field_then_hear_ours(league, 300);
     }
 }
 
