@@ -34,8 +34,26 @@ pub const TEAM: u8 = 24;
 /// The other team in the [`GameController`]'s packets.
 pub const OPPONENT: u8 = 5;
 
-/// A loopback UDP port that was free a moment ago.
+/// A loopback UDP port that was free a moment ago, for a child process to bind.
+///
+/// Taken below Linux's ephemeral range (32768-60999), in a block of its own per test process
+/// (by pid): a port the kernel hands out for `bind(0)` (every other test's sockets) can then
+/// never be one a child was told to bind. Before, it was such a port itself, and another
+/// test's socket sometimes took it before the child bound it ("Address already in use",
+/// seen once in a CI rehearsal, 2026-12-22). Falls back to `bind(0)` if the block is used up.
 pub fn free_udp_port() -> u16 {
+    use std::sync::atomic::{AtomicU16, Ordering};
+    const FIRST: u32 = 20_000;
+    const BLOCK: u16 = 40;
+    const BLOCKS: u32 = 300;
+    static NEXT: AtomicU16 = AtomicU16::new(0);
+    let base = FIRST + (std::process::id() % BLOCKS) * u32::from(BLOCK);
+    while let k @ 0..BLOCK = NEXT.fetch_add(1, Ordering::Relaxed) {
+        let port = (base + u32::from(k)) as u16;
+        if UdpSocket::bind(("127.0.0.1", port)).is_ok() {
+            return port;
+        }
+    }
     UdpSocket::bind("127.0.0.1:0")
         .and_then(|s| s.local_addr())
         .map(|a| a.port())

@@ -44,11 +44,7 @@ struct Team {
 }
 
 fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+    refsense_tests::pipeline::free_udp_port()
 }
 
 struct Gc {
