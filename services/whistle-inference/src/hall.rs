@@ -290,11 +290,16 @@ fn team_verdict(gate: &WhistleGate, views: &[RobotResult], team_robots: usize) -
     Some(false)
 }
 
+/// How long `e` overlaps the interval grown by 0.1 s either side, s (negative: apart).
+fn overlap_s(e: &Event, start: f64, end: f64) -> f64 {
+    e.end_s.min(end + 0.1) - e.start_s.max(start - 0.1)
+}
+
 /// The events that overlap the interval (with 0.1 s either side), in time order.
 fn overlapping(events: &[Event], start: f64, end: f64) -> impl Iterator<Item = &Event> {
     events
         .iter()
-        .filter(move |e| e.end_s.min(end + 0.1) - e.start_s.max(start - 0.1) > 0.0)
+        .filter(move |e| overlap_s(e, start, end) > 0.0)
 }
 
 fn read_scenes(path: &Path) -> anyhow::Result<Vec<Scene>> {
@@ -325,7 +330,7 @@ fn read_scenes(path: &Path) -> anyhow::Result<Vec<Scene>> {
 /// The event that overlaps the scene's whistle most.
 fn target_event(events: &[Event], start: f64, end: f64) -> Option<&Event> {
     overlapping(events, start, end)
-        .map(|e| (e, e.end_s.min(end + 0.1) - e.start_s.max(start - 0.1)))
+        .map(|e| (e, overlap_s(e, start, end)))
         .max_by(|a, b| a.1.total_cmp(&b.1))
         .map(|(e, _)| e)
 }

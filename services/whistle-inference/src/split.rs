@@ -153,20 +153,18 @@ impl Resplitter {
                 }
                 return Outcome::Dropped;
             }
-            (None, Some(_))
-                if cfg.enabled
-                    && self.history.len() >= cfg.history_frames
-                    && power >= mean(&self.history) * db(cfg.onset_jump_db) =>
-            {
-                self.candidate = Some(Candidate {
-                    start_ns,
-                    before: mean(&self.history),
-                });
-                self.powers.clear();
-                self.powers.push(power);
-                self.direction.reset();
-                self.direction.add(dcfg, band, used_mask, peak_bin);
-                Outcome::Started
+            (None, Some(_)) if cfg.enabled && self.history.len() >= cfg.history_frames => {
+                let before = mean(&self.history);
+                if power < before * db(cfg.onset_jump_db) {
+                    Outcome::Nothing
+                } else {
+                    self.candidate = Some(Candidate { start_ns, before });
+                    self.powers.clear();
+                    self.powers.push(power);
+                    self.direction.reset();
+                    self.direction.add(dcfg, band, used_mask, peak_bin);
+                    Outcome::Started
+                }
             }
             _ => Outcome::Nothing,
         };
