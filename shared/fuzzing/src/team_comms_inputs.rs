@@ -222,6 +222,10 @@ fn teammate_message(b: &mut Bytes<'_>, team: u8) -> TeamMessage {
                     bearing_mrad: b.i16() % 3143,
                     distance_dm: b.byte(),
                     confidence: b.byte(),
+                    rivals_mrad: [(); 2].map(|_| match b.byte() % 4 {
+                        0 => b.i16() % 3143,
+                        _ => refsense_spl::NO_RIVAL,
+                    }),
                 }),
                 relayed: Default::default(),
             }

@@ -113,6 +113,11 @@ pub struct Sighting {
     /// bearing only from [`WhistleGate::min_direction_confidence`] on; the team test weighs
     /// every bearing by [`TeamModel`]'s odds instead.
     pub direction_confidence: f32,
+    /// Field bearings of the direction finder's next-best directions, strongest first
+    /// (`None`: no such rival). In a reverberant hall the best direction is often a
+    /// reflection and the whistle is at one of these: the team test gives each its own
+    /// chance ([`TeamModel::rival_right`]); a lone robot's test ignores them.
+    pub rivals: [Option<f32>; 2],
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -167,6 +172,10 @@ pub struct TeamModel {
     pub step_m: f32,
     /// The whistle is ours when at least this share of the posterior lies on our carpet.
     pub min_ours: f32,
+    /// Chance that the whistle is at a sighting's first / second rival direction instead
+    /// (von Mises about it, the same `bearing_kappa`). A sighting without that rival gives
+    /// its chance to "anywhere". `bearing_right` plus these is at most 1.
+    pub rival_right: [f32; 2],
 }
 
 impl Default for TeamModel {
@@ -179,9 +188,14 @@ impl Default for TeamModel {
             extent_m: 25.0,
             step_m: 0.5,
             min_ours: 0.02,
+            rival_right: [0.2, 0.1],
         }
     }
 }
+
+/// One sighting's bearing model: the density of "anywhere" (per radian), and for each
+/// direction the whistle may be in, (cos, sin, peak density).
+type Lobes = (f64, Vec<(f64, f64, f64)>);
 
 /// Closer than this to a robot, its bearing says nothing and its distance is this (m).
 const NEAR_M: f32 = 0.3;
@@ -212,20 +226,36 @@ impl TeamModel {
         }
         let n = n as usize + 1;
         let q = f64::from(self.bearing_right.clamp(0.0, 1.0));
+        let q_rival = self
+            .rival_right
+            .map(|r| f64::from(r.clamp(0.0, 1.0)).min(1.0 - q));
+        let q_rival = [q_rival[0], q_rival[1].min(1.0 - q - q_rival[0])];
         let kappa = f64::from(self.bearing_kappa.max(0.0));
-        let anywhere = (1.0 - q) / core::f64::consts::TAU;
-        let peak = q * (kappa / core::f64::consts::TAU).sqrt();
+        // The von Mises density's peak per unit chance (large-kappa form).
+        let unit_peak = (kappa / core::f64::consts::TAU).sqrt();
         let var = f64::from(self.distance_sigma).powi(2).max(1e-6);
         let shared = f64::from(self.loudness_sigma).powi(2);
         let with_distance = sightings.iter().filter(|s| s.distance_m.is_some()).count() as f64;
         let shrink = shared / (var * (var + with_distance * shared));
-        let dirs: Vec<(f64, f64)> = sightings
+        // Per sighting: the chance that its bearing is nowhere near, spread over the circle,
+        // and (unit vector, peak) of each direction the whistle may be in.
+        let unit = |b: f32| (f64::from(b.cos()), f64::from(b.sin()));
+        let lobes: Vec<Lobes> = sightings
             .iter()
             .map(|s| {
-                (
-                    f64::from(s.bearing_rad.cos()),
-                    f64::from(s.bearing_rad.sin()),
-                )
+                let mut dirs = vec![(unit(s.bearing_rad), q)];
+                for (r, qr) in s.rivals.iter().zip(q_rival) {
+                    if let Some(b) = r.filter(|b| b.is_finite()) {
+                        dirs.push((unit(b), qr));
+                    }
+                }
+                let rest = 1.0 - dirs.iter().map(|d| d.1).sum::<f64>();
+                let dirs = dirs
+                    .into_iter()
+                    .filter(|d| d.1 > 0.0)
+                    .map(|((c, sn), w)| (c, sn, w * unit_peak))
+                    .collect();
+                (rest.max(0.0) / core::f64::consts::TAU, dirs)
             })
             .collect();
         let (hx, hy) = field.half(margin_m);
@@ -236,15 +266,19 @@ impl TeamModel {
             for j in 0..n {
                 let y = f64::from(-self.extent_m) + j as f64 * f64::from(self.step_m);
                 let (mut l, mut su, mut suu) = (0.0f64, 0.0f64, 0.0f64);
-                for (s, &(c, sn)) in sightings.iter().zip(&dirs) {
+                for (s, (anywhere, dirs)) in sightings.iter().zip(&lobes) {
                     let (dx, dy) = (x - f64::from(s.x_m), y - f64::from(s.y_m));
                     let r = dx.hypot(dy);
-                    let cos_off = if r < f64::from(NEAR_M) {
-                        1.0
-                    } else {
-                        (dx * c + dy * sn) / r
-                    };
-                    l += (anywhere + peak * (kappa * (cos_off - 1.0)).exp()).ln();
+                    let mut p = *anywhere;
+                    for &(c, sn, peak) in dirs {
+                        let cos_off = if r < f64::from(NEAR_M) {
+                            1.0
+                        } else {
+                            (dx * c + dy * sn) / r
+                        };
+                        p += peak * (kappa * (cos_off - 1.0)).exp();
+                    }
+                    l += p.ln();
                     if let Some(d) = s.distance_m {
                         let u = f64::from(d).ln() - r.max(f64::from(NEAR_M)).ln();
                         su += u;
@@ -286,12 +320,14 @@ impl WhistleGate {
         }
     }
 
-    /// A robot's sighting from its field pose (`heading_rad` = body heading + head yaw) and a
-    /// whistle's head-frame azimuth; `None` when there is no azimuth. A NaN confidence is 0.
+    /// A robot's sighting from its field pose (`heading_rad` = body heading + head yaw), a
+    /// whistle's head-frame azimuth and its rivals' (the next-best directions, strongest
+    /// first); `None` when there is no azimuth. A NaN confidence is 0, a non-finite rival none.
     pub fn sighting(
         &self,
         (x_m, y_m, heading_rad): (f32, f32, f32),
         azimuth_rad: Option<f32>,
+        rival_azimuths: [Option<f32>; 2],
         direction_confidence: f32,
         distance_m: Option<f32>,
     ) -> Option<Sighting> {
@@ -300,6 +336,10 @@ impl WhistleGate {
             x_m,
             y_m,
             bearing_rad: wrap_pi(heading_rad + azimuth),
+            rivals: rival_azimuths.map(|r| {
+                r.filter(|a| a.is_finite())
+                    .map(|a| wrap_pi(heading_rad + a))
+            }),
             distance_m,
             direction_confidence: if direction_confidence.is_nan() {
                 0.0
@@ -395,6 +435,7 @@ mod tests {
             bearing_rad: FRAC_PI_2,
             distance_m: d,
             direction_confidence: 0.8,
+            rivals: [None; 2],
         };
         // The carpet (plus margin) ends 2.2 m away along +y.
         assert_eq!(g.check(Some(&robot(Some(2.0))), None), WhistleVerdict::Ours);
@@ -437,6 +478,7 @@ mod tests {
             bearing_rad: (ty - y).atan2(tx - x),
             distance_m: distance_scale.map(|k| k * (tx - x).hypot(ty - y)),
             direction_confidence: 0.1,
+            rivals: [None; 2],
         }
     }
 
@@ -452,8 +494,55 @@ mod tests {
             extent_m: 25.0,
             step_m: 0.5,
             min_ours: 0.01,
+            rival_right: [0.0, 0.0],
         };
         g
+    }
+
+    #[test]
+    fn a_rival_direction_can_carry_the_whistle_off_our_field_a_reflection_cannot_keep_it() {
+        let with_rivals = {
+            let mut g = team_gate();
+            g.team.rival_right = [0.2, 0.1];
+            g
+        };
+        let bearing = |(x, y): (f32, f32), (tx, ty): (f32, f32)| (ty - y).atan2(tx - x);
+        // Robot A hears the next field's whistle right (no rival); B and C hear its reflection
+        // best, and their best bearings meet on our field (off A's ray); the whistle is their
+        // first rival.
+        let (next, echo) = ((11.9, 1.0), (0.0, -2.5));
+        let robots = [(2.0, 2.5), (-3.0, 1.0), (-1.0, -2.5)];
+        let scene = |truth: (f32, f32), best: [(f32, f32); 3], rival: [Option<(f32, f32)>; 3]| {
+            let mut s = robots.map(|p| sees(p.0, p.1, truth, None));
+            for k in 0..3 {
+                s[k].bearing_rad = bearing(robots[k], best[k]);
+                s[k].rivals[0] = rival[k].map(|r| bearing(robots[k], r));
+            }
+            s
+        };
+        let s = scene(next, [next, echo, echo], [None, Some(next), Some(next)]);
+        assert_eq!(team_gate().check_team(&s), WhistleVerdict::Ours);
+        assert!(
+            matches!(with_rivals.check_team(&s), WhistleVerdict::NotOurs(_)),
+            "{:?}",
+            with_rivals.ours_probability(&s)
+        );
+        // 0.4 % on our carpet with the rivals, 3.3 % without (min_ours 1 %).
+        assert!(with_rivals.ours_probability(&s).unwrap() < 0.005);
+        // Our referee on the side line: every best bearing right, the rivals on the next
+        // field. The rivals do not take it away (26 % on our carpet).
+        let side = (1.0, 3.5);
+        let s = scene(side, [side; 3], [Some(next); 3]);
+        assert_eq!(with_rivals.check_team(&s), WhistleVerdict::Ours);
+        assert!(with_rivals.ours_probability(&s).unwrap() > 0.2);
+        // Without a rival, its chance is "anywhere": the same as the model without rivals
+        // but for bearing_right's share.
+        let plain = robots.map(|p| sees(p.0, p.1, next, None));
+        let (a, b) = (
+            team_gate().ours_probability(&plain).unwrap(),
+            with_rivals.ours_probability(&plain).unwrap(),
+        );
+        assert!((a - b).abs() < 1e-12, "{a} {b}");
     }
 
     #[test]
@@ -522,6 +611,7 @@ mod tests {
                 bearing_rad: 0.0,
                 distance_m: Some(d),
                 direction_confidence: 0.0,
+                rivals: [None; 2],
             })
         };
         assert!(g.ours_probability(&s(2.5, 6.0)).unwrap() > 0.3);

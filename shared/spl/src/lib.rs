@@ -22,7 +22,7 @@ pub use control::{
 pub use league::{League, UnknownLeague};
 pub use status::{STATUS_HEADER, STATUS_PACKET_SIZE, STATUS_VERSION, StatusError, StatusPacket};
 pub use team::{
-    GestureAnnouncement, GestureKind, MAX_RELAYED, MAX_RELAYED_MESSAGE_BYTES, Relayed,
+    GestureAnnouncement, GestureKind, MAX_RELAYED, MAX_RELAYED_MESSAGE_BYTES, NO_RIVAL, Relayed,
     RelayedSighting, RobotStatus, TEAM_MESSAGE_MAGIC, TEAM_MESSAGE_VERSION, TeamMessage,
     TeamMessageError, TimeReference, WhistleAnnouncement, WhistleSource, to_mm, to_mrad,
 };

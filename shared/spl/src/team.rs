@@ -1,6 +1,6 @@
 //! refsense's team message: a compact, versioned announcement of referee signals (whistle,
-//! gesture) and an optional small robot status. At most 44 bytes without relayed sightings (the
-//! SPL's 128-byte limit), at most 216 with them (the HSL's 512-byte limit: only HSL robots
+//! gesture) and an optional small robot status. At most 48 bytes without relayed sightings (the
+//! SPL's 128-byte limit), at most 296 with them (the HSL's 512-byte limit: only HSL robots
 //! send them).
 //!
 //! Layout v1 (little-endian, packed):
@@ -11,11 +11,12 @@
 //! | 2 | 1 | version = 1 |
 //! | 3 | 1 | player number 1..=20 |
 //! | 4 | 1 | team number (not 255) |
-//! | 5 | 1 | flags: bit 0 whistle, bit 1 gesture, bit 2 status, bit 3 times refer to a GameController packet, bit 4 whistle source (only with bit 0), bit 5 relayed sightings (only with bit 0); other bits 0 |
+//! | 5 | 1 | flags: bit 0 whistle, bit 1 gesture, bit 2 status, bit 3 times refer to a GameController packet, bit 4 whistle source (only with bit 0), bit 5 relayed sightings (only with bit 0), bit 6 every whistle source (own and relayed) carries rival bearings (only with bit 4 or 5); bit 7 0 |
 //! | 6 | 2 | message counter (per robot, wraps) |
 //! | 8 | 1 | reference packet number (bit 3 set), else 0 |
 //! | 9.. | 10 | whistle: start offset ms i32, confidence f32 [0,1], channels voted u8, channels used u8 (voted <= used <= 8) |
-//! | .. | 1 + 9 n | relayed sightings: n (1..=19), then per teammate: player u8 (1..=20, not the sender, each once), x mm i16, y mm i16, bearing mrad i16, distance 0.1 m u8, confidence u8 (as the whistle source): where the sender's teammates heard the same whistle from, as the sender holds them |
+//! | .. | 8 (+4) | whistle source: x mm i16, y mm i16, field bearing mrad i16 [-3142, 3142], distance 0.1 m u8 (0 unknown), bearing confidence u8; with bit 6 then 2 rival field bearings mrad i16 (the direction finder's next-best directions, strongest first; -32768 = none) |
+//! | .. | 1 + (9 or 13) n | relayed sightings: n (1..=19), then per teammate: player u8 (1..=20, not the sender, each once) and a whistle source as above (with its rivals with bit 6): where the sender's teammates heard the same whistle from, as the sender holds them |
 //! | .. | 9 | gesture: first-frame offset ms i32, probability f32 [0,1], kind u8 (1 ready, 2 kick-in for the sender's team, 3 kick-in for the opponent) |
 //! | .. | 8 | status: x mm i16, y mm i16, theta mrad i16, fallen u8 0/1, ball age 0.1 s u8 (255 = never / older) |
 //!
@@ -34,7 +35,10 @@ const WHISTLE_SIZE: usize = 10;
 const GESTURE_SIZE: usize = 9;
 const STATUS_SIZE: usize = 8;
 const SOURCE_SIZE: usize = 8;
-const RELAYED_ENTRY_SIZE: usize = 1 + SOURCE_SIZE;
+/// A whistle source's rival bearings (flag bit 6).
+const RIVALS_SIZE: usize = 4;
+/// The wire's "no rival".
+pub const NO_RIVAL: i16 = i16::MIN;
 /// Relayed sightings a message can carry (every other player of a 20-player team).
 pub const MAX_RELAYED: usize = 19;
 /// The largest message with every section and every relayed sighting: a league whose limit is
@@ -42,8 +46,9 @@ pub const MAX_RELAYED: usize = 19;
 pub const MAX_RELAYED_MESSAGE_BYTES: usize = HEADER_SIZE
     + WHISTLE_SIZE
     + SOURCE_SIZE
+    + RIVALS_SIZE
     + 1
-    + RELAYED_ENTRY_SIZE * MAX_RELAYED
+    + (1 + SOURCE_SIZE + RIVALS_SIZE) * MAX_RELAYED
     + GESTURE_SIZE
     + STATUS_SIZE;
 const FLAG_WHISTLE: u8 = 1;
@@ -52,12 +57,14 @@ const FLAG_STATUS: u8 = 4;
 const FLAG_GC_REFERENCE: u8 = 8;
 const FLAG_WHISTLE_SOURCE: u8 = 16;
 const FLAG_RELAYED: u8 = 32;
+const FLAG_RIVALS: u8 = 64;
 const KNOWN_FLAGS: u8 = FLAG_WHISTLE
     | FLAG_GESTURE
     | FLAG_STATUS
     | FLAG_GC_REFERENCE
     | FLAG_WHISTLE_SOURCE
-    | FLAG_RELAYED;
+    | FLAG_RELAYED
+    | FLAG_RIVALS;
 const MAX_CHANNELS: u8 = 8;
 
 /// Why a team message was rejected (or cannot be encoded).
@@ -93,10 +100,14 @@ pub enum TeamMessageError {
     StraySource,
     #[error("a relayed sightings section without a whistle")]
     StrayRelayed,
+    #[error("rival bearings without a whistle source or relayed sightings")]
+    StrayRivals,
     #[error("relayed sightings: {why}")]
     InvalidRelayed { why: &'static str },
     #[error("whistle bearing {got} mrad is outside [-3142, 3142]")]
     InvalidBearing { got: i16 },
+    #[error("rival bearing {got} mrad is outside [-3142, 3142] and not -32768 (none)")]
+    InvalidRivalBearing { got: i16 },
 }
 
 /// What the times in a message are offsets from.
@@ -147,6 +158,7 @@ impl Default for Relayed {
                 bearing_mrad: 0,
                 distance_dm: 0,
                 confidence: 0,
+                rivals_mrad: [NO_RIVAL; 2],
             },
         };
         Relayed {
@@ -183,11 +195,11 @@ impl Relayed {
         usize::from(self.len)
     }
 
-    fn encoded_len(&self) -> usize {
+    fn encoded_len(&self, source_size: usize) -> usize {
         if self.is_empty() {
             0
         } else {
-            1 + RELAYED_ENTRY_SIZE * self.len()
+            1 + (1 + source_size) * self.len()
         }
     }
 }
@@ -204,6 +216,8 @@ pub struct WhistleSource {
     pub distance_dm: u8,
     /// Bearing confidence, 0..=255 for [0, 1].
     pub confidence: u8,
+    /// Field bearings of the next-best directions, strongest first; [`NO_RIVAL`] = none.
+    pub rivals_mrad: [i16; 2],
 }
 
 /// Metres as the wire's millimetres, saturating.
@@ -217,21 +231,35 @@ pub fn to_mrad(rad: f32) -> i16 {
 }
 
 impl WhistleSource {
-    fn encode_into(&self, b: &mut Vec<u8>) {
+    fn has_rivals(&self) -> bool {
+        self.rivals_mrad != [NO_RIVAL; 2]
+    }
+
+    fn encode_into(&self, b: &mut Vec<u8>, with_rivals: bool) {
         b.extend_from_slice(&self.x_mm.to_le_bytes());
         b.extend_from_slice(&self.y_mm.to_le_bytes());
         b.extend_from_slice(&self.bearing_mrad.to_le_bytes());
         b.push(self.distance_dm);
         b.push(self.confidence);
+        if with_rivals {
+            for r in self.rivals_mrad {
+                b.extend_from_slice(&r.to_le_bytes());
+            }
+        }
     }
 
-    fn decode(bytes: &[u8], at: usize) -> WhistleSource {
+    fn decode(bytes: &[u8], at: usize, with_rivals: bool) -> WhistleSource {
         WhistleSource {
             x_mm: i16_le(bytes, at),
             y_mm: i16_le(bytes, at + 2),
             bearing_mrad: i16_le(bytes, at + 4),
             distance_dm: bytes[at + 6],
             confidence: bytes[at + 7],
+            rivals_mrad: if with_rivals {
+                [i16_le(bytes, at + 8), i16_le(bytes, at + 10)]
+            } else {
+                [NO_RIVAL; 2]
+            },
         }
     }
 
@@ -246,6 +274,10 @@ impl WhistleSource {
                 .distance_m
                 .map_or(0, |d| (d * 10.0).round().clamp(1.0, 255.0) as u8),
             confidence: (s.direction_confidence.clamp(0.0, 1.0) * 255.0).round() as u8,
+            rivals_mrad: s.rivals.map(|r| {
+                r.filter(|b| b.is_finite())
+                    .map_or(NO_RIVAL, |b| to_mrad(wrap_pi(b)))
+            }),
         }
     }
 
@@ -257,6 +289,9 @@ impl WhistleSource {
             bearing_rad: self.bearing_rad(),
             distance_m: self.distance_m(),
             direction_confidence: self.confidence(),
+            rivals: self
+                .rivals_mrad
+                .map(|r| (r != NO_RIVAL).then(|| f32::from(r) / 1000.0)),
         }
     }
 
@@ -316,15 +351,40 @@ pub struct TeamMessage {
     pub status: Option<RobotStatus>,
 }
 
+impl WhistleAnnouncement {
+    /// Every whistle source it carries: the sender's, then the relayed ones.
+    fn sources(&self) -> impl Iterator<Item = &WhistleSource> {
+        self.source
+            .iter()
+            .chain(self.relayed.iter().map(|r| &r.source))
+    }
+
+    /// Whether its sources carry rival bearings on the wire (flag bit 6): when any has one.
+    fn carries_rivals(&self) -> bool {
+        self.sources().any(WhistleSource::has_rivals)
+    }
+
+    /// One whistle source's size on the wire.
+    fn source_size(&self) -> usize {
+        SOURCE_SIZE
+            + if self.carries_rivals() {
+                RIVALS_SIZE
+            } else {
+                0
+            }
+    }
+}
+
 impl TeamMessage {
     /// Encoded size of this message.
     pub fn encoded_len(&self) -> usize {
         HEADER_SIZE
             + match &self.whistle {
                 Some(w) => {
+                    let source = w.source_size();
                     WHISTLE_SIZE
-                        + if w.source.is_some() { SOURCE_SIZE } else { 0 }
-                        + w.relayed.encoded_len()
+                        + if w.source.is_some() { source } else { 0 }
+                        + w.relayed.encoded_len(source)
                 }
                 None => 0,
             }
@@ -378,6 +438,11 @@ impl TeamMessage {
                     FLAG_RELAYED
                 } else {
                     0
+                }
+                | if self.whistle.is_some_and(|w| w.carries_rivals()) {
+                    FLAG_RIVALS
+                } else {
+                    0
                 },
         );
         b.extend_from_slice(&self.counter.to_le_bytes());
@@ -387,14 +452,15 @@ impl TeamMessage {
             b.extend_from_slice(&w.confidence.to_le_bytes());
             b.push(w.channels_voted);
             b.push(w.channels_used);
+            let rivals = w.carries_rivals();
             if let Some(src) = &w.source {
-                src.encode_into(&mut b);
+                src.encode_into(&mut b, rivals);
             }
             if !w.relayed.is_empty() {
                 b.push(w.relayed.len);
                 for r in w.relayed.iter() {
                     b.push(r.player);
-                    r.source.encode_into(&mut b);
+                    r.source.encode_into(&mut b, rivals);
                 }
             }
         }
@@ -505,6 +571,9 @@ impl TeamMessage {
         if has(FLAG_RELAYED) && !has(FLAG_WHISTLE) {
             return Err(TeamMessageError::StrayRelayed);
         }
+        if has(FLAG_RIVALS) && !has(FLAG_WHISTLE_SOURCE) && !has(FLAG_RELAYED) {
+            return Err(TeamMessageError::StrayRivals);
+        }
         Ok(flags)
     }
 
@@ -512,7 +581,8 @@ impl TeamMessage {
     fn expected_len(bytes: &[u8], flags: u8) -> Result<usize, TeamMessageError> {
         let has = |f: u8| flags & f != 0;
         let size = |f: u8, n: usize| if has(f) { n } else { 0 };
-        let relayed_at = HEADER_SIZE + WHISTLE_SIZE + size(FLAG_WHISTLE_SOURCE, SOURCE_SIZE);
+        let source = SOURCE_SIZE + size(FLAG_RIVALS, RIVALS_SIZE);
+        let relayed_at = HEADER_SIZE + WHISTLE_SIZE + size(FLAG_WHISTLE_SOURCE, source);
         let relayed_len = if has(FLAG_RELAYED) {
             let n = *bytes.get(relayed_at).ok_or(TeamMessageError::WrongLength {
                 got: bytes.len(),
@@ -523,13 +593,13 @@ impl TeamMessage {
                     why: "count must be 1..=19",
                 });
             }
-            1 + RELAYED_ENTRY_SIZE * usize::from(n)
+            1 + (1 + source) * usize::from(n)
         } else {
             0
         };
         Ok(HEADER_SIZE
             + size(FLAG_WHISTLE, WHISTLE_SIZE)
-            + size(FLAG_WHISTLE_SOURCE, SOURCE_SIZE)
+            + size(FLAG_WHISTLE_SOURCE, source)
             + relayed_len
             + size(FLAG_GESTURE, GESTURE_SIZE)
             + size(FLAG_STATUS, STATUS_SIZE))
@@ -550,9 +620,11 @@ impl TeamMessage {
             relayed: Relayed::default(),
         };
         *at += WHISTLE_SIZE;
+        let rivals = flags & FLAG_RIVALS != 0;
+        let source = SOURCE_SIZE + if rivals { RIVALS_SIZE } else { 0 };
         if flags & FLAG_WHISTLE_SOURCE != 0 {
-            w.source = Some(WhistleSource::decode(bytes, *at));
-            *at += SOURCE_SIZE;
+            w.source = Some(WhistleSource::decode(bytes, *at, rivals));
+            *at += source;
         }
         if flags & FLAG_RELAYED != 0 {
             let n = usize::from(bytes[*at]);
@@ -560,14 +632,14 @@ impl TeamMessage {
             for _ in 0..n {
                 let r = RelayedSighting {
                     player: bytes[*at],
-                    source: WhistleSource::decode(bytes, *at + 1),
+                    source: WhistleSource::decode(bytes, *at + 1, rivals),
                 };
                 if !w.relayed.push(r) {
                     return Err(TeamMessageError::InvalidRelayed {
                         why: "a player is relayed twice",
                     });
                 }
-                *at += RELAYED_ENTRY_SIZE;
+                *at += 1 + source;
             }
         }
         Ok(w)
@@ -597,11 +669,18 @@ impl TeamMessage {
                     used: w.channels_used,
                 });
             }
-            for src in w.source.iter().chain(w.relayed.iter().map(|r| &r.source)) {
+            for src in w.sources() {
                 if !(-3142..=3142).contains(&src.bearing_mrad) {
                     return Err(TeamMessageError::InvalidBearing {
                         got: src.bearing_mrad,
                     });
+                }
+                if let Some(&got) = src
+                    .rivals_mrad
+                    .iter()
+                    .find(|&&r| r != NO_RIVAL && !(-3142..=3142).contains(&r))
+                {
+                    return Err(TeamMessageError::InvalidRivalBearing { got });
                 }
             }
             for r in w.relayed.iter() {
@@ -639,6 +718,7 @@ impl TeamMessage {
                         bearing_mrad: -3142,
                         distance_dm: 255,
                         confidence: 255,
+                        rivals_mrad: [3142, -3142],
                     },
                 });
             }
@@ -665,6 +745,7 @@ impl TeamMessage {
                     bearing_mrad: 3142,
                     distance_dm: 255,
                     confidence: 255,
+                    rivals_mrad: [-3142, 3142],
                 }),
                 relayed: Relayed::default(),
             }),
@@ -692,9 +773,77 @@ mod tests {
     #[test]
     fn largest_message_fits_the_128_byte_limit() {
         let bytes = TeamMessage::largest().encode().unwrap();
-        assert_eq!(bytes.len(), 44);
+        assert_eq!(bytes.len(), 48);
         assert!(bytes.len() <= TEAM_MESSAGE_MAX_BYTES);
         assert_eq!(TeamMessage::parse(&bytes), Ok(TeamMessage::largest()));
+    }
+
+    #[test]
+    fn rival_bearings_cost_four_bytes_a_source_only_when_there_are_any() {
+        let with = TeamMessage::largest_in(crate::League::Hsl2026);
+        let mut without = with;
+        let w = without.whistle.as_mut().unwrap();
+        w.source.as_mut().unwrap().rivals_mrad = [NO_RIVAL; 2];
+        let mut relayed = Relayed::default();
+        for r in w.relayed.iter() {
+            let mut r = *r;
+            r.source.rivals_mrad = [NO_RIVAL; 2];
+            relayed.push(r);
+        }
+        w.relayed = relayed;
+        // Without rivals the message is the layout before bit 6 (8-byte sources), bit 6 clear.
+        let (a, b) = (with.encode().unwrap(), without.encode().unwrap());
+        assert_eq!(a.len() - b.len(), 4 * 20);
+        assert_eq!((a[5] & 0x40, b[5] & 0x40), (0x40, 0));
+        assert_eq!(TeamMessage::parse(&b), Ok(without));
+        // One rival on one relayed sighting puts all sources in the longer form.
+        let mut one = without;
+        let w = one.whistle.as_mut().unwrap();
+        let mut relayed = w.relayed;
+        relayed.entries[3].source.rivals_mrad[1] = -1200;
+        w.relayed = relayed;
+        let bytes = one.encode().unwrap();
+        assert_eq!(bytes.len(), a.len());
+        assert_eq!(TeamMessage::parse(&bytes), Ok(one));
+        // Bit 6 cleared on a message that has them: refused (the relayed count is read inside
+        // the sender's rivals, the length no longer matches), whichever the bytes.
+        let mut cleared = a.clone();
+        cleared[5] &= !0x40;
+        assert!(TeamMessage::parse(&cleared).is_err());
+        let mut cleared = TeamMessage::largest().encode().unwrap();
+        cleared[5] &= !0x40;
+        assert!(matches!(
+            TeamMessage::parse(&cleared),
+            Err(TeamMessageError::WrongLength { .. })
+        ));
+        // Bit 6 without any source to qualify.
+        let mut stray = TeamMessage::largest();
+        stray.whistle.as_mut().unwrap().source = None;
+        let mut stray = stray.encode().unwrap();
+        stray[5] |= 0x40;
+        assert_eq!(
+            TeamMessage::parse(&stray),
+            Err(TeamMessageError::StrayRivals)
+        );
+        // A rival bearing must be an angle or "none".
+        let mut m = TeamMessage::largest();
+        m.whistle
+            .as_mut()
+            .unwrap()
+            .source
+            .as_mut()
+            .unwrap()
+            .rivals_mrad = [100, 4000];
+        assert_eq!(
+            m.encode(),
+            Err(TeamMessageError::InvalidRivalBearing { got: 4000 })
+        );
+        let mut bytes = TeamMessage::largest().encode().unwrap();
+        bytes[9 + 10 + 8..9 + 10 + 10].copy_from_slice(&(-3143i16).to_le_bytes());
+        assert_eq!(
+            TeamMessage::parse(&bytes),
+            Err(TeamMessageError::InvalidRivalBearing { got: -3143 })
+        );
     }
 
     #[test]
@@ -707,8 +856,8 @@ mod tests {
             assert_eq!(TeamMessage::parse(&bytes), Ok(m));
         }
         let hsl = TeamMessage::largest_in(crate::League::Hsl2026);
-        assert_eq!(hsl.encode().unwrap().len(), 44 + 1 + 19 * 9);
-        assert_eq!(MAX_RELAYED_MESSAGE_BYTES, 216);
+        assert_eq!(hsl.encode().unwrap().len(), 48 + 1 + 19 * 13);
+        assert_eq!(MAX_RELAYED_MESSAGE_BYTES, 296);
         assert_eq!(hsl.whistle.unwrap().relayed.len(), 19);
     }
 
@@ -729,10 +878,10 @@ mod tests {
         ));
         // A player twice, a count of 0, a relay without a whistle: all refused on the wire.
         let bytes = base.encode().unwrap();
-        let at = 9 + 10 + 8;
+        let at = 9 + 10 + 12;
         assert_eq!(bytes[at], 19);
         let mut twice = bytes.clone();
-        twice[at + 1 + 9] = twice[at + 1];
+        twice[at + 1 + 13] = twice[at + 1];
         assert!(matches!(
             TeamMessage::parse(&twice),
             Err(TeamMessageError::InvalidRelayed { .. })
@@ -750,7 +899,7 @@ mod tests {
     fn rejects_truncated_padded_and_foreign_messages() {
         let bytes = TeamMessage::largest().encode().unwrap();
         assert!(matches!(
-            TeamMessage::parse(&bytes[..43]),
+            TeamMessage::parse(&bytes[..47]),
             Err(TeamMessageError::WrongLength { .. })
         ));
         let mut padded = bytes.clone();
@@ -763,10 +912,10 @@ mod tests {
             Err(TeamMessageError::WrongMagic { .. })
         ));
         let mut flags = bytes.clone();
-        flags[5] |= 0x40;
+        flags[5] |= 0x80;
         assert!(matches!(
             TeamMessage::parse(&flags),
-            Err(TeamMessageError::UnknownFlags { got: 0x40 })
+            Err(TeamMessageError::UnknownFlags { got: 0x80 })
         ));
         let mut stray = bytes.clone();
         stray[5] &= !1;
@@ -810,8 +959,11 @@ mod tests {
             bearing_rad: 2.5,
             distance_m: Some(7.3),
             direction_confidence: 0.7,
+            rivals: [Some(-3.1), None],
         };
         let back = WhistleSource::from_sighting(&s).sighting();
+        assert!((back.rivals[0].unwrap() + 3.1).abs() < 1e-3);
+        assert_eq!(back.rivals[1], None);
         assert!((back.direction_confidence - 0.7).abs() < 0.5 / 255.0 + 1e-6);
         assert!((back.x_m - s.x_m).abs() < 1e-3 && (back.y_m - s.y_m).abs() < 1e-3);
         assert!((back.bearing_rad - s.bearing_rad).abs() < 1e-3);

@@ -134,13 +134,19 @@ fn team_message() -> impl Strategy<Value = TeamMessage> {
         -3142i16..=3142,
         any::<u8>(),
         any::<u8>(),
+        // Rival bearings: none (most sources) or an angle.
+        proptest::array::uniform2(prop_oneof![
+            3 => Just(refsense_spl::NO_RIVAL),
+            1 => -3142i16..=3142,
+        ]),
     )
-        .prop_map(|(x, y, b, d, c)| WhistleSource {
+        .prop_map(|(x, y, b, d, c, r)| WhistleSource {
             x_mm: x,
             y_mm: y,
             bearing_mrad: b,
             distance_dm: d,
             confidence: c,
+            rivals_mrad: r,
         });
     let whistle = (
         any::<i32>(),
