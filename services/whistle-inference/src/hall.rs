@@ -12,7 +12,7 @@ use std::io::BufRead as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
-use refsense_spl::field::{Field, Sighting, WhistleGate, WhistleVerdict};
+use refsense_spl::field::{Field, Sighting, TeamModel, WhistleGate, WhistleVerdict};
 use serde::{Deserialize, Serialize};
 
 use crate::Detector;
@@ -71,6 +71,7 @@ pub struct TeamSettings {
     pub extent_m: f32,
     pub step_m: f32,
     pub min_ours: f32,
+    pub rival_right: [f32; 2],
 }
 
 impl TeamSettings {
@@ -84,8 +85,98 @@ impl TeamSettings {
             extent_m: t.extent_m,
             step_m: t.step_m,
             min_ours: t.min_ours,
+            rival_right: t.rival_right,
         }
     }
+}
+
+/// Team models to score side by side on the same detections (`hall-eval --team-sweep`): every
+/// combination of the listed values, each setting not listed as the gate has it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TeamSweep {
+    axes: Vec<(String, Vec<Vec<f32>>)>,
+}
+
+impl TeamSweep {
+    const KEYS: [&'static str; 6] = [
+        "bearing_right",
+        "bearing_kappa",
+        "distance_sigma",
+        "loudness_sigma",
+        "min_ours",
+        "rival_right",
+    ];
+
+    /// `key=v,v;key=v,...`, keys of [`refsense_spl::field::TeamModel`]; `rival_right` values
+    /// are `first:second`.
+    pub fn parse(text: &str) -> anyhow::Result<TeamSweep> {
+        let mut axes = Vec::new();
+        for part in text.split(';').map(str::trim).filter(|p| !p.is_empty()) {
+            let (key, values) = part
+                .split_once('=')
+                .with_context(|| format!("team sweep {part:?}: expected key=value,value"))?;
+            let key = key.trim();
+            anyhow::ensure!(
+                Self::KEYS.contains(&key),
+                "team sweep: unknown key {key:?}, expected one of {:?}",
+                Self::KEYS
+            );
+            let width = if key == "rival_right" { 2 } else { 1 };
+            let values = values
+                .split(',')
+                .map(|v| {
+                    let nums = v
+                        .split(':')
+                        .map(|x| x.trim().parse::<f32>())
+                        .collect::<Result<Vec<f32>, _>>()
+                        .ok()
+                        .filter(|n| n.len() == width && n.iter().all(|x| x.is_finite()));
+                    nums.with_context(|| {
+                        format!("team sweep {key}: {v:?} is not {width} number(s) split by ':'")
+                    })
+                })
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            axes.push((key.to_string(), values));
+        }
+        Ok(TeamSweep { axes })
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.axes.is_empty()
+    }
+
+    /// Every combination, applied to `base`.
+    fn models(&self, base: &TeamModel) -> Vec<TeamModel> {
+        let mut out = vec![*base];
+        for (key, values) in &self.axes {
+            out = out
+                .iter()
+                .flat_map(|m| {
+                    values.iter().map(move |v| {
+                        let mut m = *m;
+                        match key.as_str() {
+                            "bearing_right" => m.bearing_right = v[0],
+                            "bearing_kappa" => m.bearing_kappa = v[0],
+                            "distance_sigma" => m.distance_sigma = v[0],
+                            "loudness_sigma" => m.loudness_sigma = v[0],
+                            "min_ours" => m.min_ours = v[0],
+                            _ => m.rival_right = [v[0], v[1]],
+                        }
+                        m
+                    })
+                })
+                .collect();
+        }
+        out
+    }
+}
+
+/// One team model of a sweep and what it decided on the report's half.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepRow {
+    pub team: TeamSettings,
+    pub own_kept: (usize, usize),
+    pub other_rejected: (usize, usize),
 }
 
 /// One scene's outcome.
@@ -183,15 +274,23 @@ pub struct Report {
     pub team_robots: usize,
     pub team_own_kept: (usize, usize),
     pub team_other_rejected: (usize, usize),
+    /// `--team-sweep`: the same team decisions under other team models.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub team_sweep: Vec<SweepRow>,
     pub results: Vec<SceneResult>,
 }
 
 /// One robot's own test of its event, as team-comms runs it: its sighting (pose + azimuth,
 /// when confident enough) and whether the gate keeps it.
 fn judge(gate: &WhistleGate, robot: &Pose2, e: &Event) -> (bool, Option<Sighting>) {
+    let mut rivals = [None; 2];
+    for (slot, r) in rivals.iter_mut().zip(&e.rivals) {
+        *slot = Some(r[0].to_radians());
+    }
     let sighting = gate.sighting(
         (robot.x, robot.y, robot.theta),
         e.azimuth_deg.map(f32::to_radians),
+        rivals,
         e.direction_confidence.unwrap_or(0.0),
         e.distance_m,
     );
@@ -386,6 +485,7 @@ pub fn evaluate(
     gate: &WhistleGate,
     half: Half,
     team_robots: usize,
+    sweep: &TeamSweep,
     bar: &indicatif::ProgressBar,
 ) -> anyhow::Result<Report> {
     let scenes = read_scenes(scenes_path)?;
@@ -405,16 +505,13 @@ pub fn evaluate(
         } else {
             Vec::new()
         };
-        if (i % 2 == 0) == (half == Half::Fit)
-            && let Some(ours) = team_verdict(gate, &views, team_robots)
-        {
-            let t = if s.on_own_field {
-                &mut team_own
-            } else {
-                &mut team_other
-            };
-            t.0 += usize::from(ours == s.on_own_field);
-            t.1 += 1;
+        if (i % 2 == 0) == (half == Half::Fit) {
+            tally(
+                &mut team_own,
+                &mut team_other,
+                s.on_own_field,
+                team_verdict(gate, &views, team_robots),
+            );
         }
         let azimuth = e.and_then(|e| e.azimuth_deg);
         let distance = e.and_then(|e| e.distance_m);
@@ -492,6 +589,27 @@ pub fn evaluate(
         let rows: Vec<&&SceneResult> = test.iter().filter(|r| r.on_own_field == own).collect();
         (rows.iter().filter(|r| r.detected).count(), rows.len())
     };
+    let team_sweep = sweep
+        .models(&gate.team)
+        .into_iter()
+        .map(|team| {
+            let g = WhistleGate { team, ..*gate };
+            let (mut own, mut other) = ((0, 0), (0, 0));
+            for r in &test {
+                tally(
+                    &mut own,
+                    &mut other,
+                    r.on_own_field,
+                    team_verdict(&g, &r.robots, team_robots),
+                );
+            }
+            SweepRow {
+                team: TeamSettings::of(&g),
+                own_kept: own,
+                other_rejected: other,
+            }
+        })
+        .collect();
     let used = det.direction_config.distance;
     Ok(Report {
         scenes: results.len(),
@@ -514,8 +632,22 @@ pub fn evaluate(
         team_robots,
         team_own_kept: team_own,
         team_other_rejected: team_other,
+        team_sweep,
         results,
     })
+}
+
+/// Counts one team decision: (acted, whistles) of our field, (not acted, whistles) of others.
+fn tally(
+    own: &mut (usize, usize),
+    other: &mut (usize, usize),
+    on_own_field: bool,
+    ours: Option<bool>,
+) {
+    let Some(ours) = ours else { return };
+    let t = if on_own_field { own } else { other };
+    t.0 += usize::from(ours == on_own_field);
+    t.1 += 1;
 }
 
 /// The gate `hall-eval` tests with: the SPL field, as team-comms configures it by default.
@@ -584,6 +716,24 @@ pub fn markdown(r: &Report) -> String {
             pct(r.team_own_kept),
             pct(r.team_other_rejected)
         );
+    }
+    if !r.team_sweep.is_empty() {
+        s += "\n| bearing_right | bearing_kappa | distance_sigma | loudness_sigma | rival_right | min_ours | own field kept | other fields rejected |\n|---|---|---|---|---|---|---|---|\n";
+        for row in &r.team_sweep {
+            let t = &row.team;
+            s += &format!(
+                "| {} | {} | {} | {} | {}:{} | {} | {} | {} |\n",
+                t.bearing_right,
+                t.bearing_kappa,
+                t.distance_sigma,
+                t.loudness_sigma,
+                t.rival_right[0],
+                t.rival_right[1],
+                t.min_ours,
+                pct(row.own_kept),
+                pct(row.other_rejected)
+            );
+        }
     }
     s
 }
@@ -712,6 +862,43 @@ mod tests {
         };
         assert_eq!(team_verdict(&gate, &both(true), 7), Some(true));
         assert_eq!(team_verdict(&gate, &both(false), 7), Some(false));
+    }
+
+    #[test]
+    fn a_team_sweep_is_every_combination_of_its_values_over_the_gate() {
+        let base = default_gate().team;
+        let sweep = TeamSweep::parse("min_ours=0.01,0.02,0.05; rival_right=0:0,0.2:0.1").unwrap();
+        let models = sweep.models(&base);
+        assert_eq!(models.len(), 6);
+        assert_eq!(models[1].min_ours, 0.01);
+        assert_eq!(models[1].rival_right, [0.2, 0.1]);
+        assert_eq!(models[4].min_ours, 0.05);
+        assert_eq!(models[4].rival_right, [0.0, 0.0]);
+        assert!(models.iter().all(|m| m.bearing_kappa == base.bearing_kappa));
+        assert_eq!(TeamSweep::parse("").unwrap().models(&base), vec![base]);
+        for bad in [
+            "min_ours",
+            "kappa=3",
+            "min_ours=x",
+            "rival_right=0.2",
+            "min_ours=0.1:0.2",
+        ] {
+            let e = TeamSweep::parse(bad).unwrap_err().to_string();
+            assert!(e.starts_with("team sweep"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_robots_rival_directions_become_field_bearings_of_its_sighting() {
+        let mut v = view(1.0, -2.0, (11.9, 1.0), 1.0, 0.3);
+        v.theta_rad = 0.5;
+        v.event.as_mut().unwrap().rivals = vec![[170.0, 0.8], [-20.0, 0.4]];
+        judged(&mut v);
+        let s = v.heard[0].sighting.unwrap();
+        let want = [170f32, -20.0].map(|a| refsense_spl::field::wrap_pi(0.5 + a.to_radians()));
+        for (got, want) in s.rivals.iter().zip(want) {
+            assert!((got.unwrap() - want).abs() < 1e-5, "{got:?} {want}");
+        }
     }
 
     #[test]

@@ -206,6 +206,15 @@ enum Command {
         /// Team test: the least share of the posterior on our carpet that is ours.
         #[arg(long)]
         min_ours: Option<f32>,
+        /// Team test: chances that the whistle is at a sighting's first / second rival
+        /// direction, `first,second`.
+        #[arg(long, value_delimiter = ',', num_args = 2)]
+        rival_right: Option<Vec<f32>>,
+        /// Also score these team models on the same detections, every combination:
+        /// `key=v,v;key=v` with keys bearing_right, bearing_kappa, distance_sigma,
+        /// loudness_sigma, min_ours, rival_right (values `first:second`).
+        #[arg(long, value_parser = hall::TeamSweep::parse)]
+        team_sweep: Option<hall::TeamSweep>,
     },
     /// Draw one WAV file: spectrogram, whistle probability over time, detected events (PNG).
     Plot {
@@ -251,6 +260,8 @@ fn main() -> ExitCode {
             distance_sigma,
             loudness_sigma,
             min_ours,
+            rival_right,
+            team_sweep,
         } => {
             let mut gate = hall::default_gate();
             gate.margin_m = margin_m.unwrap_or(gate.margin_m);
@@ -263,7 +274,18 @@ fn main() -> ExitCode {
             t.distance_sigma = distance_sigma.unwrap_or(t.distance_sigma);
             t.loudness_sigma = loudness_sigma.unwrap_or(t.loudness_sigma);
             t.min_ours = min_ours.unwrap_or(t.min_ours);
-            run_hall_eval(&args.detector, &scenes, per_scene, half, team_robots, &gate)
+            if let Some(r) = rival_right {
+                t.rival_right = [r[0], r[1]];
+            }
+            run_hall_eval(
+                &args.detector,
+                &scenes,
+                per_scene,
+                half,
+                team_robots,
+                &gate,
+                &team_sweep.unwrap_or_default(),
+            )
         }
         Command::Plot {
             file,
@@ -424,6 +446,7 @@ fn run_hall_eval(
     half: hall::Half,
     team_robots: usize,
     gate: &refsense_spl::field::WhistleGate,
+    sweep: &hall::TeamSweep,
 ) -> anyhow::Result<ExitCode> {
     if !scenes.is_file() {
         anyhow::bail!(
@@ -433,7 +456,7 @@ fn run_hall_eval(
     }
     let mut det = settings.detector()?;
     let bar = refsense_cli::progress_bar(0, "scenes");
-    let mut rep = hall::evaluate(&mut det, scenes, gate, half, team_robots, &bar)?;
+    let mut rep = hall::evaluate(&mut det, scenes, gate, half, team_robots, sweep, &bar)?;
     bar.finish_and_clear();
     eprintln!("{}", hall::markdown(&rep));
     if !per_scene {
