@@ -199,6 +199,10 @@ pub struct FieldConfig {
     /// where it was lies on our carpet (`refsense_spl::field::TeamModel::min_ours`). Higher
     /// rejects more of the next field's whistles and drops more of ours.
     pub team_min_ours: f32,
+    /// The team test: chances that a whistle is at a sighting's first / second rival
+    /// direction instead of its best one (`TeamModel::rival_right`); with the best one's 0.6
+    /// at most 1 in all.
+    pub team_rival_right: [f32; 2],
     /// A pose older than this is stale.
     pub pose_max_age_ms: u64,
     /// Poses below this localisation confidence are not used.
@@ -219,6 +223,7 @@ impl Default for FieldConfig {
             distance_tolerance: gate.distance_tolerance,
             min_direction_confidence: gate.min_direction_confidence,
             team_min_ours: gate.team.min_ours,
+            team_rival_right: gate.team.rival_right,
             pose_max_age_ms: 1_000,
             min_pose_confidence: 0.3,
         }
@@ -336,10 +341,19 @@ impl Config {
             ),
             ("field.min_pose_confidence", self.field.min_pose_confidence),
             ("field.team_min_ours", self.field.team_min_ours),
+            ("field.team_rival_right", self.field.team_rival_right[0]),
+            ("field.team_rival_right", self.field.team_rival_right[1]),
         ] {
             if !(0.0..=1.0).contains(&v) {
                 return Err(format!("{key} {v} is not a probability in [0, 1]"));
             }
+        }
+        let right = refsense_spl::field::TeamModel::default().bearing_right;
+        let [r1, r2] = self.field.team_rival_right;
+        if right + r1 + r2 > 1.0 + 1e-6 {
+            return Err(format!(
+                "field.team_rival_right [{r1}, {r2}]: with the best direction's {right} the chances add up to more than 1"
+            ));
         }
         if self.whistle.min_robots == 0 || self.whistle.window_ms == 0 {
             return Err(format!(
@@ -457,6 +471,14 @@ mod tests {
             ("[whistle]\nmin_robots = 0\n", "whistle.min_robots"),
             ("[whistle]\nmin_weight = nan\n", "whistle.min_weight"),
             ("[field]\nteam_min_ours = 1.5\n", "field.team_min_ours"),
+            (
+                "[field]\nteam_rival_right = [0.3, -0.1]\n",
+                "field.team_rival_right",
+            ),
+            (
+                "[field]\nteam_rival_right = [0.3, 0.3]\n",
+                "field.team_rival_right",
+            ),
             ("player_number = 0\n", "player_number"),
         ] {
             let e = Config::from_toml(text).unwrap().validate().unwrap_err();

@@ -340,6 +340,7 @@ mod tests {
                 bearing_rad: bearing,
                 distance_m: None,
                 direction_confidence: 0.3,
+                rivals: [None; 2],
             }),
             ..det(player, t_ms, 0.9, 4, 4)
         };

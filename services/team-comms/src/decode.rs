@@ -135,6 +135,11 @@ fn team_json(m: &TeamMessage) -> Value {
                 "bearing_mrad": src.bearing_mrad,
                 "distance_m": src.distance_m(),
                 "confidence": src.confidence(),
+                "rivals_mrad": src
+                    .rivals_mrad
+                    .iter()
+                    .filter(|&&r| r != refsense_spl::NO_RIVAL)
+                    .collect::<Vec<_>>(),
             })),
         })),
         "gesture": m.gesture.map(|g| json!({
@@ -174,6 +179,25 @@ mod tests {
             "illegal_motion_in_standby"
         );
         assert_eq!(v["teams"][1]["players"][19]["penalty"], "substitute");
+    }
+
+    #[test]
+    fn a_team_messages_whistle_source_decodes_with_its_rival_bearings() {
+        let m = refsense_spl::TeamMessage::largest();
+        let v = decode_packet(&m.encode().unwrap(), None).unwrap();
+        let src = &v["whistle"]["source"];
+        assert_eq!(src["bearing_mrad"], 3142);
+        assert_eq!(src["rivals_mrad"], serde_json::json!([-3142, 3142]));
+        let mut none = m;
+        none.whistle
+            .as_mut()
+            .unwrap()
+            .source
+            .as_mut()
+            .unwrap()
+            .rivals_mrad = [refsense_spl::NO_RIVAL; 2];
+        let v = decode_packet(&none.encode().unwrap(), None).unwrap();
+        assert_eq!(v["whistle"]["source"]["rivals_mrad"], serde_json::json!([]));
     }
 
     #[test]

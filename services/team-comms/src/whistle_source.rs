@@ -30,6 +30,7 @@ impl WhistleSources {
         gate.distance_tolerance = config.distance_tolerance;
         gate.min_direction_confidence = config.min_direction_confidence;
         gate.team.min_ours = config.team_min_ours;
+        gate.team.rival_right = config.team_rival_right;
         if config.max_distance_m > 0.0 {
             gate.max_distance_m = config.max_distance_m;
         }
@@ -40,9 +41,14 @@ impl WhistleSources {
     /// fresh (`pose`) and the event has a direction (with its confidence).
     pub fn own_sighting(&self, pose: Option<RobotPose>, e: &WhistleEvent) -> Option<Sighting> {
         let pose = pose?;
+        let mut rivals = [None; 2];
+        for (slot, (az, _)) in rivals.iter_mut().zip(e.rivals()) {
+            *slot = Some(az);
+        }
         self.gate.sighting(
             (pose.x_m, pose.y_m, pose.theta_rad + pose.head_yaw_rad),
             e.azimuth(),
+            rivals,
             e.direction_confidence,
             e.distance(),
         )

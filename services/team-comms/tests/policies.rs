@@ -236,6 +236,25 @@ impl Sim {
         self.handle(i, out);
     }
 
+    /// An unsure whistle (direction confidence 0.2, no distance) heard best from
+    /// `azimuth_deg`, with the direction finder's next-best directions `rivals_deg`.
+    fn whistle_with_rivals(&mut self, player: u8, azimuth_deg: f32, rivals_deg: &[f32]) {
+        let mut e = WhistleEvent {
+            start_ns: self.now - 200 * NS_PER_MS,
+            end_ns: self.now,
+            confidence: 0.9,
+            channel_mask: 0b1111,
+            channels_used: 4,
+            azimuth_rad: azimuth_deg.to_radians(),
+            direction_confidence: 0.2,
+            ..WhistleEvent::default()
+        };
+        e.set_rivals(rivals_deg.iter().map(|r| (r.to_radians(), 0.8)));
+        let i = usize::from(player - 1);
+        let out = self.robots[i].process(self.now, Input::Whistle(e));
+        self.handle(i, out);
+    }
+
     /// The robot's localisation publishes its field pose.
     fn pose(&mut self, player: u8, x_m: f32, y_m: f32, theta_deg: f32) {
         let p = RobotPose {
@@ -874,6 +893,64 @@ in_both_leagues! {
     }
 }
 
+/// Robot 1 hears the next field's whistle at (11.9, 1) from the right direction; robot 2 hears
+/// its reflection best (from (-4, 0), behind it on our carpet) and the whistle itself as its
+/// first rival direction. Whether the team plays, with `min_ours` 0.02 and these chances of the
+/// rivals (the posterior leaves 1.2 % on our carpet with [0.2, 0.1], 3.8 % without rivals).
+fn a_reflected_next_field_whistle_moves_the_team(league: League, rival_right: [f32; 2]) -> bool {
+    let mut sim = Sim::new_in(league, 2, |c| {
+        c.field.team_min_ours = 0.02;
+        c.field.team_rival_right = rival_right;
+    });
+    sim.set_state(State::Set);
+    let (next, echo) = ((11.9f32, 1.0f32), (-4.0f32, 0.0f32));
+    let robots = [(1, 3.0, -1.0), (2, 0.0, 1.0)];
+    for (p, x, y) in robots {
+        sim.pose(p, x, y, 0.0);
+    }
+    let toward = |(x, y): (f32, f32), (tx, ty): (f32, f32)| (ty - y).atan2(tx - x).to_degrees();
+    for (p, x, y) in robots {
+        if p == 1 {
+            sim.whistle_with_rivals(p, toward((x, y), next), &[]);
+        } else {
+            sim.whistle_with_rivals(p, toward((x, y), echo), &[toward((x, y), next)]);
+        }
+    }
+    sim.run_for(500 * NS_PER_MS);
+    assert!(
+        sim.all_in(GameState::Set) || sim.all_in(GameState::Playing),
+        "the team split"
+    );
+    // The rivals went over the wire: robot 2 announced its rival, robot 1 none.
+    for (p, b) in &sim.sent {
+        let m = TeamMessage::parse(b).unwrap();
+        if let Some(w) = m.whistle {
+            let src = w.source.expect("a sighting");
+            assert_eq!(
+                src.rivals_mrad[0] == refsense_spl::NO_RIVAL,
+                *p == 1,
+                "{m:?}"
+            );
+        }
+    }
+    assert!(
+        sim.sent.iter().any(|(p, _)| *p != 1),
+        "nobody else announced"
+    );
+    sim.all_in(GameState::Playing)
+}
+
+in_both_leagues! {
+    fn the_rival_directions_teammates_send_carry_a_reflected_whistle_off_our_field(league) {
+        assert!(
+            !a_reflected_next_field_whistle_moves_the_team(league, [0.2, 0.1]),
+            "the next field's whistle moved the team"
+        );
+        // Without the rivals' chances the reflection wins: the team would play.
+        assert!(a_reflected_next_field_whistle_moves_the_team(league, [0.0, 0.0]));
+    }
+}
+
 in_both_leagues! {
     fn without_a_pose_only_an_implausible_distance_rejects_and_status_reports_the_pose(league) {
         let mut sim = Sim::new_in(league, 2, |_| {});
@@ -1261,6 +1338,7 @@ fn hsl_a_relayed_bearing_puts_a_next_field_whistle_off_our_field_for_a_robot_tha
         bearing_rad: (9.0f32 - y).atan2(0.0 - x),
         distance_m: None,
         direction_confidence: 0.8,
+        rivals: [None; 2],
     };
     let run = |relay: bool| {
         let c = Config {
