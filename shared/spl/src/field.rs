@@ -151,14 +151,15 @@ pub struct WhistleGate {
 ///
 /// The defaults were chosen on the fit half of the simulated hall's 7-robot scenes
 /// (`models/whistle/hall/README.md`, "The team's posterior"; `min_ours` 0.02 in "Two whistles
-/// heard as one": the most rejection with every own whistle acted on); nothing was chosen on
-/// the test half.
+/// heard as one"; `rival_right` and `bearing_kappa` 200 in "Rival directions in the team
+/// message": each time the most rejection with every own whistle acted on); nothing was
+/// chosen on the test half.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TeamModel {
     /// Chance that a robot's bearing points at the whistle; otherwise it points anywhere.
     pub bearing_right: f32,
     /// Concentration (von Mises kappa) of a right bearing about the true one: 100 is a
-    /// spread of about 6 degrees.
+    /// spread of about 6 degrees, 200 of 4.
     pub bearing_kappa: f32,
     /// Spread of one robot's ln(distance estimate / true distance) about the factor the
     /// team's estimates share.
@@ -182,7 +183,7 @@ impl Default for TeamModel {
     fn default() -> TeamModel {
         TeamModel {
             bearing_right: 0.6,
-            bearing_kappa: 100.0,
+            bearing_kappa: 200.0,
             distance_sigma: 0.3,
             loudness_sigma: 0.4,
             extent_m: 25.0,
