@@ -212,15 +212,15 @@ impl Sim {
         self.whistle_heard(player, azimuth_deg, distance_m, 0.8);
     }
 
-    /// [`Sim::whistle_from`] with the direction finder's confidence.
-    fn whistle_heard(
-        &mut self,
-        player: u8,
+    /// A whistle that began 200 ms ago, heard from `azimuth_deg` (head frame) with the
+    /// direction finder's confidence, at an estimated `distance_m` (0: none).
+    fn directed_whistle(
+        &self,
         azimuth_deg: f32,
         distance_m: f32,
         direction_confidence: f32,
-    ) {
-        let e = WhistleEvent {
+    ) -> WhistleEvent {
+        WhistleEvent {
             start_ns: self.now - 200 * NS_PER_MS,
             end_ns: self.now,
             confidence: 0.9,
@@ -230,29 +230,34 @@ impl Sim {
             direction_confidence,
             distance_m,
             ..WhistleEvent::default()
-        };
+        }
+    }
+
+    /// Robot `player`'s whistle-inference publishes `e`.
+    fn hear(&mut self, player: u8, e: WhistleEvent) {
         let i = usize::from(player - 1);
         let out = self.robots[i].process(self.now, Input::Whistle(e));
         self.handle(i, out);
     }
 
+    /// [`Sim::whistle_from`] with the direction finder's confidence.
+    fn whistle_heard(
+        &mut self,
+        player: u8,
+        azimuth_deg: f32,
+        distance_m: f32,
+        direction_confidence: f32,
+    ) {
+        let e = self.directed_whistle(azimuth_deg, distance_m, direction_confidence);
+        self.hear(player, e);
+    }
+
     /// An unsure whistle (direction confidence 0.2, no distance) heard best from
     /// `azimuth_deg`, with the direction finder's next-best directions `rivals_deg`.
     fn whistle_with_rivals(&mut self, player: u8, azimuth_deg: f32, rivals_deg: &[f32]) {
-        let mut e = WhistleEvent {
-            start_ns: self.now - 200 * NS_PER_MS,
-            end_ns: self.now,
-            confidence: 0.9,
-            channel_mask: 0b1111,
-            channels_used: 4,
-            azimuth_rad: azimuth_deg.to_radians(),
-            direction_confidence: 0.2,
-            ..WhistleEvent::default()
-        };
+        let mut e = self.directed_whistle(azimuth_deg, 0.0, 0.2);
         e.set_rivals(rivals_deg.iter().map(|r| (r.to_radians(), 0.8)));
-        let i = usize::from(player - 1);
-        let out = self.robots[i].process(self.now, Input::Whistle(e));
-        self.handle(i, out);
+        self.hear(player, e);
     }
 
     /// The robot's localisation publishes its field pose.

@@ -770,6 +770,11 @@ mod tests {
     use super::*;
     use crate::TEAM_MESSAGE_MAX_BYTES;
 
+    /// The sender's whistle source of a message that has one.
+    fn source_mut(m: &mut TeamMessage) -> &mut WhistleSource {
+        m.whistle.as_mut().unwrap().source.as_mut().unwrap()
+    }
+
     #[test]
     fn largest_message_fits_the_128_byte_limit() {
         let bytes = TeamMessage::largest().encode().unwrap();
@@ -782,8 +787,8 @@ mod tests {
     fn rival_bearings_cost_four_bytes_a_source_only_when_there_are_any() {
         let with = TeamMessage::largest_in(crate::League::Hsl2026);
         let mut without = with;
+        source_mut(&mut without).rivals_mrad = [NO_RIVAL; 2];
         let w = without.whistle.as_mut().unwrap();
-        w.source.as_mut().unwrap().rivals_mrad = [NO_RIVAL; 2];
         let mut relayed = Relayed::default();
         for r in w.relayed.iter() {
             let mut r = *r;
@@ -827,13 +832,7 @@ mod tests {
         );
         // A rival bearing must be an angle or "none".
         let mut m = TeamMessage::largest();
-        m.whistle
-            .as_mut()
-            .unwrap()
-            .source
-            .as_mut()
-            .unwrap()
-            .rivals_mrad = [100, 4000];
+        source_mut(&mut m).rivals_mrad = [100, 4000];
         assert_eq!(
             m.encode(),
             Err(TeamMessageError::InvalidRivalBearing { got: 4000 })
@@ -938,13 +937,7 @@ mod tests {
         m.player_number = 0;
         assert!(m.encode().is_err());
         let mut m = TeamMessage::largest();
-        m.whistle
-            .as_mut()
-            .unwrap()
-            .source
-            .as_mut()
-            .unwrap()
-            .bearing_mrad = 3143;
+        source_mut(&mut m).bearing_mrad = 3143;
         assert_eq!(
             m.encode(),
             Err(TeamMessageError::InvalidBearing { got: 3143 })
