@@ -9,8 +9,9 @@
 //! Three tests, the strongest that the evidence allows:
 //! 1. **The team's sightings** ([`TeamModel`]): two or more robots' positions, bearings and
 //!    distance estimates make a posterior over where the whistle was, in a square around our
-//!    field. A bearing is right with some chance and anything otherwise (reverberation turns
-//!    far bearings nearly random); the distance estimates share one unknown factor, the
+//!    field. A bearing is right with some chance, each of the direction finder's two next-best
+//!    directions (rivals: a reflection often wins) with a smaller one, and anything otherwise
+//!    (reverberation turns far bearings nearly random); the distance estimates share one unknown factor, the
 //!    whistle's loudness, so their *ratios* say where it was even when the referee blows
 //!    softly or hard. When less than [`TeamModel::min_ours`] of the posterior lies on our
 //!    carpet (grown by the margin), the whistle is another field's.
