@@ -41,14 +41,10 @@ impl WhistleSources {
     /// fresh (`pose`) and the event has a direction (with its confidence).
     pub fn own_sighting(&self, pose: Option<RobotPose>, e: &WhistleEvent) -> Option<Sighting> {
         let pose = pose?;
-        let mut rivals = [None; 2];
-        for (slot, (az, _)) in rivals.iter_mut().zip(e.rivals()) {
-            *slot = Some(az);
-        }
         self.gate.sighting(
             (pose.x_m, pose.y_m, pose.theta_rad + pose.head_yaw_rad),
             e.azimuth(),
-            rivals,
+            e.rivals().map(|(az, _)| az),
             e.direction_confidence,
             e.distance(),
         )

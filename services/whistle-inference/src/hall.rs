@@ -283,14 +283,10 @@ pub struct Report {
 /// One robot's own test of its event, as team-comms runs it: its sighting (pose + azimuth,
 /// when confident enough) and whether the gate keeps it.
 fn judge(gate: &WhistleGate, robot: &Pose2, e: &Event) -> (bool, Option<Sighting>) {
-    let mut rivals = [None; 2];
-    for (slot, r) in rivals.iter_mut().zip(&e.rivals) {
-        *slot = Some(r[0].to_radians());
-    }
     let sighting = gate.sighting(
         (robot.x, robot.y, robot.theta),
         e.azimuth_deg.map(f32::to_radians),
-        rivals,
+        e.rivals.iter().map(|r| r[0].to_radians()),
         e.direction_confidence.unwrap_or(0.0),
         e.distance_m,
     );
@@ -495,7 +491,6 @@ pub fn evaluate(
         .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
     bar.set_length(scenes.len() as u64);
     let mut results = Vec::new();
-    let (mut team_own, mut team_other) = ((0, 0), (0, 0));
     for (i, s) in scenes.iter().enumerate() {
         bar.set_message(s.file.clone());
         let report = detect_file(det, &dir.join(&s.file), false)?;
@@ -505,14 +500,6 @@ pub fn evaluate(
         } else {
             Vec::new()
         };
-        if (i % 2 == 0) == (half == Half::Fit) {
-            tally(
-                &mut team_own,
-                &mut team_other,
-                s.on_own_field,
-                team_verdict(gate, &views, team_robots),
-            );
-        }
         let azimuth = e.and_then(|e| e.azimuth_deg);
         let distance = e.and_then(|e| e.distance_m);
         let verdict_with_pose = e.map(|e| judge(gate, &s.robot, e).0);
@@ -589,27 +576,24 @@ pub fn evaluate(
         let rows: Vec<&&SceneResult> = test.iter().filter(|r| r.on_own_field == own).collect();
         (rows.iter().filter(|r| r.detected).count(), rows.len())
     };
-    let team_sweep = sweep
-        .models(&gate.team)
-        .into_iter()
-        .map(|team| {
-            let g = WhistleGate { team, ..*gate };
-            let (mut own, mut other) = ((0, 0), (0, 0));
-            for r in &test {
-                tally(
-                    &mut own,
-                    &mut other,
-                    r.on_own_field,
-                    team_verdict(&g, &r.robots, team_robots),
-                );
-            }
-            SweepRow {
-                team: TeamSettings::of(&g),
-                own_kept: own,
-                other_rejected: other,
-            }
-        })
-        .collect();
+    let (team_own, team_other) = team_counts(gate, &test, team_robots);
+    let team_sweep = if sweep.is_empty() {
+        Vec::new()
+    } else {
+        sweep
+            .models(&gate.team)
+            .into_iter()
+            .map(|team| {
+                let g = WhistleGate { team, ..*gate };
+                let (own_kept, other_rejected) = team_counts(&g, &test, team_robots);
+                SweepRow {
+                    team: TeamSettings::of(&g),
+                    own_kept,
+                    other_rejected,
+                }
+            })
+            .collect()
+    };
     let used = det.direction_config.distance;
     Ok(Report {
         scenes: results.len(),
@@ -637,17 +621,23 @@ pub fn evaluate(
     })
 }
 
-/// Counts one team decision: (acted, whistles) of our field, (not acted, whistles) of others.
-fn tally(
-    own: &mut (usize, usize),
-    other: &mut (usize, usize),
-    on_own_field: bool,
-    ours: Option<bool>,
-) {
-    let Some(ours) = ours else { return };
-    let t = if on_own_field { own } else { other };
-    t.0 += usize::from(ours == on_own_field);
-    t.1 += 1;
+/// The team's decisions over `scenes` with `gate`: (acted, whistles) of our field and (not
+/// acted, whistles) of other fields, of the whistles two or more robots detected.
+fn team_counts(
+    gate: &WhistleGate,
+    scenes: &[&SceneResult],
+    team_robots: usize,
+) -> ((usize, usize), (usize, usize)) {
+    let (mut own, mut other) = ((0, 0), (0, 0));
+    for r in scenes {
+        let Some(ours) = team_verdict(gate, &r.robots, team_robots) else {
+            continue;
+        };
+        let t = if r.on_own_field { &mut own } else { &mut other };
+        t.0 += usize::from(ours == r.on_own_field);
+        t.1 += 1;
+    }
+    (own, other)
 }
 
 /// The gate `hall-eval` tests with: the SPL field, as team-comms configures it by default.

@@ -324,24 +324,26 @@ impl WhistleGate {
 
     /// A robot's sighting from its field pose (`heading_rad` = body heading + head yaw), a
     /// whistle's head-frame azimuth and its rivals' (the next-best directions, strongest
-    /// first); `None` when there is no azimuth. A NaN confidence is 0, a non-finite rival none.
+    /// first; the first two count); `None` when there is no azimuth. A NaN confidence is 0, a
+    /// non-finite rival none.
     pub fn sighting(
         &self,
         (x_m, y_m, heading_rad): (f32, f32, f32),
         azimuth_rad: Option<f32>,
-        rival_azimuths: [Option<f32>; 2],
+        rival_azimuths: impl IntoIterator<Item = f32>,
         direction_confidence: f32,
         distance_m: Option<f32>,
     ) -> Option<Sighting> {
         let azimuth = azimuth_rad.filter(|a| a.is_finite())?;
+        let mut rivals = [None; 2];
+        for (slot, a) in rivals.iter_mut().zip(rival_azimuths) {
+            *slot = a.is_finite().then(|| wrap_pi(heading_rad + a));
+        }
         Some(Sighting {
             x_m,
             y_m,
             bearing_rad: wrap_pi(heading_rad + azimuth),
-            rivals: rival_azimuths.map(|r| {
-                r.filter(|a| a.is_finite())
-                    .map(|a| wrap_pi(heading_rad + a))
-            }),
+            rivals,
             distance_m,
             direction_confidence: if direction_confidence.is_nan() {
                 0.0

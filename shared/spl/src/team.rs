@@ -39,16 +39,24 @@ const SOURCE_SIZE: usize = 8;
 const RIVALS_SIZE: usize = 4;
 /// The wire's "no rival".
 pub const NO_RIVAL: i16 = i16::MIN;
+
+/// One whistle source's size on the wire, with or without rival bearings (flag bit 6).
+const fn source_size(rivals: bool) -> usize {
+    if rivals {
+        SOURCE_SIZE + RIVALS_SIZE
+    } else {
+        SOURCE_SIZE
+    }
+}
 /// Relayed sightings a message can carry (every other player of a 20-player team).
 pub const MAX_RELAYED: usize = 19;
 /// The largest message with every section and every relayed sighting: a league whose limit is
 /// below it (the SPL's 128 bytes) never relays.
 pub const MAX_RELAYED_MESSAGE_BYTES: usize = HEADER_SIZE
     + WHISTLE_SIZE
-    + SOURCE_SIZE
-    + RIVALS_SIZE
+    + source_size(true)
     + 1
-    + (1 + SOURCE_SIZE + RIVALS_SIZE) * MAX_RELAYED
+    + (1 + source_size(true)) * MAX_RELAYED
     + GESTURE_SIZE
     + STATUS_SIZE;
 const FLAG_WHISTLE: u8 = 1;
@@ -363,16 +371,6 @@ impl WhistleAnnouncement {
     fn carries_rivals(&self) -> bool {
         self.sources().any(WhistleSource::has_rivals)
     }
-
-    /// One whistle source's size on the wire.
-    fn source_size(&self) -> usize {
-        SOURCE_SIZE
-            + if self.carries_rivals() {
-                RIVALS_SIZE
-            } else {
-                0
-            }
-    }
 }
 
 impl TeamMessage {
@@ -381,7 +379,7 @@ impl TeamMessage {
         HEADER_SIZE
             + match &self.whistle {
                 Some(w) => {
-                    let source = w.source_size();
+                    let source = source_size(w.carries_rivals());
                     WHISTLE_SIZE
                         + if w.source.is_some() { source } else { 0 }
                         + w.relayed.encoded_len(source)
@@ -581,7 +579,7 @@ impl TeamMessage {
     fn expected_len(bytes: &[u8], flags: u8) -> Result<usize, TeamMessageError> {
         let has = |f: u8| flags & f != 0;
         let size = |f: u8, n: usize| if has(f) { n } else { 0 };
-        let source = SOURCE_SIZE + size(FLAG_RIVALS, RIVALS_SIZE);
+        let source = source_size(has(FLAG_RIVALS));
         let relayed_at = HEADER_SIZE + WHISTLE_SIZE + size(FLAG_WHISTLE_SOURCE, source);
         let relayed_len = if has(FLAG_RELAYED) {
             let n = *bytes.get(relayed_at).ok_or(TeamMessageError::WrongLength {
@@ -621,7 +619,7 @@ impl TeamMessage {
         };
         *at += WHISTLE_SIZE;
         let rivals = flags & FLAG_RIVALS != 0;
-        let source = SOURCE_SIZE + if rivals { RIVALS_SIZE } else { 0 };
+        let source = source_size(rivals);
         if flags & FLAG_WHISTLE_SOURCE != 0 {
             w.source = Some(WhistleSource::decode(bytes, *at, rivals));
             *at += source;
