@@ -203,6 +203,16 @@ pub struct FieldConfig {
     /// direction instead of its best one (`TeamModel::rival_right`); with the best one's 0.6
     /// at most 1 in all.
     pub team_rival_right: [f32; 2],
+    /// The team test: a whistle this far from a robot is in one of its directions with half
+    /// the chances of a near one (`TeamModel::bearing_range_m`; `inf` = no fall-off).
+    pub team_bearing_range_m: f32,
+    /// The team test: below this share of the posterior on our carpet (and from
+    /// `team_min_ours` on) the team waits for more robots' sightings before it acts
+    /// (`TeamModel::sure_ours`); equal to `team_min_ours` = no waiting.
+    pub team_sure_ours: f32,
+    /// ...for up to this long after the whistle's start, then acts on what it has
+    /// (`TeamModel::hold_s`); at most `whistle.window_ms`.
+    pub team_hold_ms: u64,
     /// A pose older than this is stale.
     pub pose_max_age_ms: u64,
     /// Poses below this localisation confidence are not used.
@@ -224,6 +234,9 @@ impl Default for FieldConfig {
             min_direction_confidence: gate.min_direction_confidence,
             team_min_ours: gate.team.min_ours,
             team_rival_right: gate.team.rival_right,
+            team_bearing_range_m: gate.team.bearing_range_m,
+            team_sure_ours: gate.team.sure_ours,
+            team_hold_ms: (gate.team.hold_s * 1000.0).round() as u64,
             pose_max_age_ms: 1_000,
             min_pose_confidence: 0.3,
         }
@@ -343,6 +356,7 @@ impl Config {
             ("field.team_min_ours", self.field.team_min_ours),
             ("field.team_rival_right", self.field.team_rival_right[0]),
             ("field.team_rival_right", self.field.team_rival_right[1]),
+            ("field.team_sure_ours", self.field.team_sure_ours),
         ] {
             if !(0.0..=1.0).contains(&v) {
                 return Err(format!("{key} {v} is not a probability in [0, 1]"));
@@ -353,6 +367,25 @@ impl Config {
         if right + r1 + r2 > 1.0 + 1e-6 {
             return Err(format!(
                 "field.team_rival_right [{r1}, {r2}]: with the best direction's {right} the chances add up to more than 1"
+            ));
+        }
+        let f = &self.field;
+        if f.team_sure_ours < f.team_min_ours {
+            return Err(format!(
+                "field.team_sure_ours {} is below field.team_min_ours {}: the team would act on whistles it rejects",
+                f.team_sure_ours, f.team_min_ours
+            ));
+        }
+        if f.team_hold_ms > self.whistle.window_ms {
+            return Err(format!(
+                "field.team_hold_ms {} is longer than whistle.window_ms {}: later sightings no longer join the agreement",
+                f.team_hold_ms, self.whistle.window_ms
+            ));
+        }
+        if f.team_bearing_range_m.is_nan() || f.team_bearing_range_m <= 0.0 {
+            return Err(format!(
+                "field.team_bearing_range_m {} must be > 0 m (inf: no fall-off)",
+                f.team_bearing_range_m
             ));
         }
         if self.whistle.min_robots == 0 || self.whistle.window_ms == 0 {
@@ -471,6 +504,16 @@ mod tests {
             ("[whistle]\nmin_robots = 0\n", "whistle.min_robots"),
             ("[whistle]\nmin_weight = nan\n", "whistle.min_weight"),
             ("[field]\nteam_min_ours = 1.5\n", "field.team_min_ours"),
+            ("[field]\nteam_sure_ours = 0.01\n", "field.team_sure_ours"),
+            ("[field]\nteam_hold_ms = 2000\n", "field.team_hold_ms"),
+            (
+                "[field]\nteam_bearing_range_m = -3\n",
+                "field.team_bearing_range_m",
+            ),
+            (
+                "[field]\nteam_bearing_range_m = nan\n",
+                "field.team_bearing_range_m",
+            ),
             (
                 "[field]\nteam_rival_right = [0.3, -0.1]\n",
                 "field.team_rival_right",

@@ -169,6 +169,10 @@ impl Outbox {
                 {
                     return false;
                 }
+                // A whistle the team is unsure of: every robot's sighting is one more look.
+                if team.whistle.unsure_of(d.time_ns) {
+                    return true;
+                }
                 // What the team has already heard on the air: teammates' announcements.
                 let me = bit(self.me);
                 let consensus = team.whistle.consensus();

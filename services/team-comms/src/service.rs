@@ -170,9 +170,13 @@ impl TeamComms {
     /// The next moment `process(Tick)` has something to do, for the loop's sleep.
     pub fn next_deadline_ns(&self, now_ns: u64) -> u64 {
         let mut next = now_ns + ms(IDLE_TICK_MS);
-        for t in [self.outbox.next_due_ns(), self.gesture.next_deadline_ns()]
-            .into_iter()
-            .flatten()
+        for t in [
+            self.outbox.next_due_ns(),
+            self.gesture.next_deadline_ns(),
+            self.whistle.unsure().map(|u| u.until_ns),
+        ]
+        .into_iter()
+        .flatten()
         {
             next = next.min(t);
         }
@@ -520,6 +524,10 @@ impl TeamComms {
     // Time: followers, confirmation timeouts -------------------------------------------------
 
     fn on_time(&mut self, now_ns: u64) {
+        // An agreement the team was unsure of: its hold is over, it is decided now.
+        if self.whistle.unsure().is_some_and(|u| now_ns >= u.until_ns) {
+            self.try_whistle(now_ns);
+        }
         if let Some(d) = self.gesture.follow_due(
             now_ns,
             self.gc.view().as_ref(),

@@ -31,6 +31,14 @@ pub struct AgreementOutcome {
     pub rejected: bool,
 }
 
+/// An agreement the team is unsure of ([`refsense_spl::field::TeamModel::sure_ours`]): it
+/// waits for more robots' sightings of the whistle until `until_ns`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Unsure {
+    pub time_ns: u64,
+    pub until_ns: u64,
+}
+
 /// A teammate's sighting that another robot relayed: where `player` heard the whistle at
 /// `time_ns` from. Used only to judge where a whistle was, never as `player`'s vote.
 #[derive(Debug, Clone, Copy)]
@@ -54,6 +62,8 @@ pub struct WhistlePolicy {
     /// Detections up to here belong to a whistle the team already acted on.
     consumed_ns: u64,
     relayed: Vec<RelayedSeen>,
+    /// The agreement the team is waiting on, if any.
+    unsure: Option<Unsure>,
 }
 
 impl WhistlePolicy {
@@ -67,7 +77,21 @@ impl WhistlePolicy {
             since_ns: 0,
             consumed_ns: 0,
             relayed: Vec::new(),
+            unsure: None,
         }
+    }
+
+    /// The agreement the team is unsure of and waits on (more sightings, or the end of its
+    /// hold: [`WhistlePolicy::agreement`] must be asked again by then).
+    pub fn unsure(&self) -> Option<Unsure> {
+        self.unsure
+    }
+
+    /// Whether a detection at `time_ns` belongs to the whistle the team is unsure of: its
+    /// announcement is worth a message even when enough robots have announced it already.
+    pub fn unsure_of(&self, time_ns: u64) -> bool {
+        self.unsure
+            .is_some_and(|u| u.time_ns.abs_diff(time_ns) <= ms(self.config.window_ms))
     }
 
     pub fn consensus(&self) -> &WhistleConsensus {
@@ -201,7 +225,9 @@ impl WhistlePolicy {
 
     /// The first agreement of the active robots whose bearings do not put it off our field,
     /// when a whistle matters now. An agreement that is off our field is forgotten (so a later
-    /// whistle, our referee's, can still agree), and the outcome says one was.
+    /// whistle, our referee's, can still agree), and the outcome says one was. One the team is
+    /// unsure of waits ([`WhistlePolicy::unsure`]) until more sightings decide it or its hold
+    /// ends, when it is acted on.
     pub fn agreement(
         &mut self,
         now_ns: u64,
@@ -213,6 +239,7 @@ impl WhistlePolicy {
             agreement: None,
             rejected: false,
         };
+        self.unsure = None;
         if !self.matters(gc, now_ns) {
             return outcome;
         }
@@ -245,12 +272,24 @@ impl WhistlePolicy {
                     sightings.push(s);
                 }
             }
-            match self.sources.judge_team(&sightings) {
-                WhistleVerdict::Ours => {
+            let until_ns = a.time_ns + ms(self.sources.hold_ms());
+            match self.sources.call_team(&sightings, now_ns >= until_ns) {
+                None => {
+                    tracing::debug!(
+                        supporters = a.supporters,
+                        "unsure whether the whistle is ours: waiting for more sightings"
+                    );
+                    self.unsure = Some(Unsure {
+                        time_ns: a.time_ns,
+                        until_ns,
+                    });
+                    break;
+                }
+                Some(WhistleVerdict::Ours) => {
                     outcome.agreement = Some(a);
                     break;
                 }
-                WhistleVerdict::NotOurs(why) => {
+                Some(WhistleVerdict::NotOurs(why)) => {
                     stats.whistles_not_ours += 1;
                     tracing::info!(
                         supporters = a.supporters,

@@ -31,6 +31,9 @@ impl WhistleSources {
         gate.min_direction_confidence = config.min_direction_confidence;
         gate.team.min_ours = config.team_min_ours;
         gate.team.rival_right = config.team_rival_right;
+        gate.team.bearing_range_m = config.team_bearing_range_m;
+        gate.team.sure_ours = config.team_sure_ours;
+        gate.team.hold_s = config.team_hold_ms as f32 / 1000.0;
         if config.max_distance_m > 0.0 {
             gate.max_distance_m = config.max_distance_m;
         }
@@ -71,12 +74,18 @@ impl WhistleSources {
         self.gate.check(Some(s), s.distance_m)
     }
 
-    /// The team's sightings of one whistle (two or more must place it on our field).
-    pub fn judge_team(&self, sightings: &[Sighting]) -> WhistleVerdict {
+    /// The team's call on its sightings of one whistle so far (two or more must place it on
+    /// our field): `None` while it is unsure and the hold is not over (`hold_over`).
+    pub fn call_team(&self, sightings: &[Sighting], hold_over: bool) -> Option<WhistleVerdict> {
         if !self.config.enabled {
-            return WhistleVerdict::Ours;
+            return Some(WhistleVerdict::Ours);
         }
-        self.gate.check_team(sightings)
+        self.gate.call_team(sightings, hold_over)
+    }
+
+    /// How long an unsure team waits for more sightings after a whistle's start, ms.
+    pub fn hold_ms(&self) -> u64 {
+        self.config.team_hold_ms
     }
 }
 

@@ -793,8 +793,8 @@ in_both_leagues! {
 in_both_leagues! {
     fn bearings_that_cross_off_the_field_cancel_the_agreement(league) {
         // Two bare bearings (no distances) leave 0.7 % of the posterior on our field for this
-        // whistle, below the shipped 2 % (`field.team_min_ours`).
-        let mut sim = Sim::new_in(league, 3, |_| {});
+        // whistle, below `field.team_min_ours` 2 % (the model without waiting, `no_wait_model`).
+        let mut sim = Sim::new_in(league, 3, no_wait_model);
         sim.set_state(State::Set);
         // Both robots mid-field; the whistle is at (0, 9): two fields over to the left. Without a
         // distance estimate each bearing alone stays on our field; their crossing does not.
@@ -876,9 +876,9 @@ in_both_leagues! {
     fn a_rejected_whistle_gets_no_fresh_chance_from_the_next_pair_of_robots(league) {
         // Robots 1 and 2 place the next field's whistle at (11.9, 1) and their agreement is
         // rejected. Robots 3 and 4 hear it 100 ms later with bare bearings along y = 1: alone
-        // those leave 7.5 % of the posterior on our field (ours), with 1 and 2's sightings
-        // 0.01 %. The team stays in SET.
-        let mut sim = Sim::new_in(league, 4, |_| {});
+        // those leave 7.5 % of the posterior on our field (ours at `no_wait_model`'s 2 %), with
+        // 1 and 2's sightings 0.01 %. The team stays in SET.
+        let mut sim = Sim::new_in(league, 4, no_wait_model);
         sim.set_state(State::Set);
         let target = (11.9f32, 1.0f32);
         let robots = [(1, -2.0, -2.5), (2, 3.0, -1.0), (3, -4.0, 1.0), (4, -1.0, 0.8)];
@@ -904,7 +904,7 @@ in_both_leagues! {
 /// rivals (the posterior leaves 1.2 % on our carpet with [0.2, 0.1], 3.8 % without rivals).
 fn a_reflected_next_field_whistle_moves_the_team(league: League, rival_right: [f32; 2]) -> bool {
     let mut sim = Sim::new_in(league, 2, |c| {
-        c.field.team_min_ours = 0.02;
+        no_wait_model(c);
         c.field.team_rival_right = rival_right;
     });
     sim.set_state(State::Set);
@@ -1410,4 +1410,120 @@ fn hsl_a_relayed_bearing_puts_a_next_field_whistle_off_our_field_for_a_robot_tha
         (GameState::Set, 1),
         "the relayed bearing rejects it"
     );
+}
+
+/// The team model of 2026-12-24 (early) that some tests' numbers were measured with: ours from
+/// 2 % on our carpet, at once (no waiting), bearings as good far as near.
+fn no_wait_model(c: &mut Config) {
+    c.field.team_min_ours = 0.02;
+    c.field.team_sure_ours = 0.02;
+    c.field.team_hold_ms = 0;
+    c.field.team_bearing_range_m = f32::INFINITY;
+}
+
+/// The team model the hold tests pin (the mechanism, not the tuned defaults): unsure between
+/// 2 % and 50 % on our carpet, 500 ms hold.
+fn hold_model(c: &mut Config) {
+    c.field.team_min_ours = 0.02;
+    c.field.team_sure_ours = 0.5;
+    c.field.team_hold_ms = 500;
+    c.field.team_bearing_range_m = f32::INFINITY;
+    c.field.team_rival_right = [0.2, 0.1];
+}
+
+/// Robots 1, 2 and 4 stand near the line y = 1 toward the next field's whistle at (11.9, 1) and
+/// hear it from the right direction, unsure (confidence 0.2, no distance): their bearings
+/// barely cross, and the posterior leaves between 2 % and 50 % on our carpet. Robot 3 (when
+/// the team has four) hears it 100 ms later from `late`; its sighting puts the whistle off our
+/// field (`late_rejects`) or leaves the team unsure. Returns the team's state 450 ms and 700 ms
+/// after the whistle began, and the players that announced a whistle.
+fn unsure_robots_then_a_later_look(
+    league: League,
+    players: u8,
+    late: (f32, f32),
+    late_rejects: bool,
+) -> (GameState, GameState, std::collections::BTreeSet<u8>) {
+    use refsense_spl::field::{Field, WhistleGate};
+    let mut sim = Sim::new_in(league, players, hold_model);
+    sim.set_state(State::Set);
+    let target = (11.9f32, 1.0f32);
+    let robots = [
+        (1u8, -4.0f32, 1.0f32),
+        (2, -1.0, 0.8),
+        (4, -2.5, 1.3),
+        (3, late.0, late.1),
+    ];
+    let first = if players >= 4 { 3 } else { 2 };
+    // The premise, with the same model: unsure with the first sightings; with 3's not ours,
+    // or still unsure.
+    let mut gate = WhistleGate::new(Field::SPL_2025);
+    let mut c = config(league);
+    hold_model(&mut c);
+    gate.team.min_ours = c.field.team_min_ours;
+    gate.team.rival_right = c.field.team_rival_right;
+    let sightings: Vec<_> = robots
+        .iter()
+        .map(|&(_, x, y)| {
+            let b = (target.1 - y).atan2(target.0 - x);
+            gate.sighting((x, y, 0.0), Some(b), [], 0.2, None).unwrap()
+        })
+        .collect();
+    let unsure = gate.ours_probability(&sightings[..first]).unwrap();
+    let all = gate.ours_probability(&sightings).unwrap();
+    assert!((0.02..0.5).contains(&unsure), "first sightings: {unsure}");
+    assert_eq!(all < 0.02, late_rejects, "with robot 3's: {all}");
+    assert!(all < 0.5, "with robot 3's: {all}");
+
+    for &(p, x, y) in robots.iter().filter(|r| r.0 <= players) {
+        sim.pose(p, x, y, 0.0);
+    }
+    // `whistle_heard` reports a whistle that began 200 ms ago.
+    for &(p, x, y) in &robots[..first] {
+        sim.whistle_heard(p, (target.1 - y).atan2(target.0 - x).to_degrees(), 0.0, 0.2);
+    }
+    sim.run_for(100 * NS_PER_MS);
+    if players >= 4 {
+        let (_, x, y) = robots[3];
+        sim.whistle_heard(3, (target.1 - y).atan2(target.0 - x).to_degrees(), 0.0, 0.2);
+    }
+    sim.run_for(150 * NS_PER_MS);
+    let during = sim.state_of(1);
+    sim.run_for(250 * NS_PER_MS);
+    let senders = sim
+        .sent
+        .iter()
+        .filter(|(_, b)| TeamMessage::parse(b).unwrap().whistle.is_some())
+        .map(|(p, _)| *p)
+        .collect();
+    (during, sim.state_of(1), senders)
+}
+
+in_both_leagues! {
+    fn an_unsure_team_waits_and_a_later_robots_sighting_rejects_the_next_fields_whistle(league) {
+        // Without the hold (sure = min) the first three's 2-50 % would have moved the team at
+        // once.
+        let (during, after, _) = unsure_robots_then_a_later_look(league, 4, (3.0, -3.0), true);
+        assert_eq!(during, GameState::Set);
+        assert_eq!(after, GameState::Set, "the next field's whistle moved the team");
+    }
+}
+
+in_both_leagues! {
+    fn while_the_team_is_unsure_every_robot_that_hears_the_whistle_announces_it(league) {
+        // Robot 3, on the same line, leaves the team unsure. Three robots had announced, which
+        // is enough for an agreement: without the doubt its announcement would be dropped.
+        let (_, after, senders) = unsure_robots_then_a_later_look(league, 4, (-5.5, 0.9), false);
+        assert!(senders.contains(&3), "robot 3 did not announce: {senders:?}");
+        assert_eq!(after, GameState::Playing, "nothing said it was not ours");
+    }
+}
+
+in_both_leagues! {
+    fn an_unsure_team_that_hears_nothing_more_acts_when_its_hold_ends(league) {
+        // Two robots only: nobody else can look. In SET while the hold runs (450 ms after the
+        // whistle began, hold 500 ms), PLAYING after it.
+        let (during, after, _) = unsure_robots_then_a_later_look(league, 2, (3.0, -3.0), true);
+        assert_eq!(during, GameState::Set, "the team did not wait");
+        assert_eq!(after, GameState::Playing, "the team never acted");
+    }
 }

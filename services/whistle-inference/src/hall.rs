@@ -72,6 +72,9 @@ pub struct TeamSettings {
     pub step_m: f32,
     pub min_ours: f32,
     pub rival_right: [f32; 2],
+    pub bearing_range_m: f32,
+    pub sure_ours: f32,
+    pub hold_s: f32,
 }
 
 impl TeamSettings {
@@ -86,6 +89,9 @@ impl TeamSettings {
             step_m: t.step_m,
             min_ours: t.min_ours,
             rival_right: t.rival_right,
+            bearing_range_m: t.bearing_range_m,
+            sure_ours: t.sure_ours,
+            hold_s: t.hold_s,
         }
     }
 }
@@ -98,13 +104,16 @@ pub struct TeamSweep {
 }
 
 impl TeamSweep {
-    const KEYS: [&'static str; 6] = [
+    const KEYS: [&'static str; 9] = [
+        "bearing_range_m",
         "bearing_right",
         "bearing_kappa",
         "distance_sigma",
         "loudness_sigma",
         "min_ours",
         "rival_right",
+        "sure_ours",
+        "hold_s",
     ];
 
     /// `key=v,v;key=v,...`, keys of [`refsense_spl::field::TeamModel`]; `rival_right` values
@@ -130,7 +139,13 @@ impl TeamSweep {
                         .map(|x| x.trim().parse::<f32>())
                         .collect::<Result<Vec<f32>, _>>()
                         .ok()
-                        .filter(|n| n.len() == width && n.iter().all(|x| x.is_finite()));
+                        .filter(|n| {
+                            n.len() == width
+                                && n.iter().all(|x| {
+                                    x.is_finite()
+                                        || (key == "bearing_range_m" && *x == f32::INFINITY)
+                                })
+                        });
                     nums.with_context(|| {
                         format!("team sweep {key}: {v:?} is not {width} number(s) split by ':'")
                     })
@@ -143,6 +158,14 @@ impl TeamSweep {
 
     pub fn is_empty(&self) -> bool {
         self.axes.is_empty()
+    }
+
+    /// The one model of a sweep with a single value per key, applied to `base`.
+    pub fn single(&self, base: &TeamModel) -> anyhow::Result<TeamModel> {
+        match self.models(base)[..] {
+            [m] => Ok(m),
+            ref ms => anyhow::bail!("expected one value per key, got {} models", ms.len()),
+        }
     }
 
     /// Every combination, applied to `base`.
@@ -160,6 +183,9 @@ impl TeamSweep {
                             "distance_sigma" => m.distance_sigma = v[0],
                             "loudness_sigma" => m.loudness_sigma = v[0],
                             "min_ours" => m.min_ours = v[0],
+                            "bearing_range_m" => m.bearing_range_m = v[0],
+                            "sure_ours" => m.sure_ours = v[0],
+                            "hold_s" => m.hold_s = v[0],
                             _ => m.rival_right = [v[0], v[1]],
                         }
                         m
@@ -177,6 +203,8 @@ pub struct SweepRow {
     pub team: TeamSettings,
     pub own_kept: (usize, usize),
     pub other_rejected: (usize, usize),
+    /// Announcements the team read before it decided, over all those whistles.
+    pub announcements: usize,
 }
 
 /// One scene's outcome.
@@ -198,6 +226,9 @@ pub struct SceneResult {
     /// Kept as ours with the robot's pose / with the distance alone (None: not detected).
     pub kept_with_pose: Option<bool>,
     pub kept_without_pose: Option<bool>,
+    /// Multi-robot scenes: whether the team acts on the whistle ([`Report::team_robots`] of
+    /// them, the report's team model; None: fewer than two of them detected it).
+    pub team_acts: Option<bool>,
     /// Multi-robot scenes: every robot's view, robot 0 first (empty for one robot).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub robots: Vec<RobotResult>,
@@ -274,6 +305,8 @@ pub struct Report {
     pub team_robots: usize,
     pub team_own_kept: (usize, usize),
     pub team_other_rejected: (usize, usize),
+    /// Announcements the team read before it decided, over all those whistles.
+    pub team_announcements: usize,
     /// `--team-sweep`: the same team decisions under other team models.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub team_sweep: Vec<SweepRow>,
@@ -338,29 +371,53 @@ fn robot_views(
     Ok(out)
 }
 
+/// When a robot's whistle announcement reaches its teammates after the whistle's start, s:
+/// the onset after the debounce (3 frames of 32 ms) plus a Wi-Fi hop...
+const ANNOUNCE_DELAY_S: f64 = 0.15;
+/// ...plus team-comms' backoff per rank among the active players (`budget.backoff_per_rank_ms`
+/// default): robot k of a scene (player k + 1) speaks k x 25 ms later.
+const BACKOFF_PER_RANK_S: f64 = 0.025;
+
 /// Whether the team acts on one multi-robot scene's whistle, as team-comms decides with
 /// `team_robots` robots on the field (the scene's first ones). Each robot's events over the
-/// whistle reach the team in the order they started, those its own test kept; a robot's
-/// newer event replaces its older one. As soon as two robots hold one, they agree and the
-/// team's posterior over their two sightings decides: ours, the team acts; not ours, both
-/// are forgotten and the next events may still agree (our referee's whistle, split from the
-/// next field's that was still sounding). `None` when fewer than two robots detected the
-/// whistle (no team decision to make).
-fn team_verdict(gate: &WhistleGate, views: &[RobotResult], team_robots: usize) -> Option<bool> {
+/// whistle reach the team in the order their announcements arrive ([`ANNOUNCE_DELAY_S`],
+/// [`BACKOFF_PER_RANK_S`]), those its own test kept; a robot's newer event replaces its older
+/// one. As soon as two robots hold one, they agree and the team's call
+/// ([`WhistleGate::call_team`]) on their sightings decides: ours, the team acts; not ours,
+/// both are forgotten and the next events may still agree (our referee's whistle, split from
+/// the next field's that was still sounding); unsure, every announcement that arrives within
+/// the hold is one more look, and at its end the team acts. Returns whether the team acts and
+/// how many announcements it read up to its decision; `None` when fewer than two robots
+/// detected the whistle (no team decision to make).
+fn team_verdict(
+    gate: &WhistleGate,
+    views: &[RobotResult],
+    team_robots: usize,
+) -> Option<(bool, usize)> {
     let views = &views[..views.len().min(team_robots)];
     if views.iter().filter(|v| v.event.is_some()).count() < 2 {
         return None;
     }
+    let arrival =
+        |k: usize, h: &Heard| h.start_s + ANNOUNCE_DELAY_S + BACKOFF_PER_RANK_S * k as f64;
     let mut heard: Vec<(usize, &Heard)> = views
         .iter()
         .enumerate()
         .flat_map(|(k, v)| v.heard.iter().filter(|h| h.kept).map(move |h| (k, h)))
         .collect();
-    // Stable: robots with the same onset in scene order.
-    heard.sort_by(|a, b| a.1.start_s.total_cmp(&b.1.start_s));
+    // Stable: robots whose announcements arrive together in scene order.
+    heard.sort_by(|a, b| arrival(a.0, a.1).total_cmp(&arrival(b.0, b.1)));
     let mut held: Vec<(usize, &Heard)> = Vec::new();
     let mut rejected: Vec<(usize, &Heard)> = Vec::new();
+    // The end of an unsure agreement's hold.
+    let mut pending: Option<f64> = None;
+    let mut read = 0;
     for (k, h) in heard {
+        let now = arrival(k, h);
+        if pending.is_some_and(|end| now > end) {
+            return Some((true, read));
+        }
+        read += 1;
         held.retain(|(r, _)| *r != k);
         held.push((k, h));
         if held.len() >= 2 {
@@ -375,14 +432,23 @@ fn team_verdict(gate: &WhistleGate, views: &[RobotResult], team_robots: usize) -
                 )
                 .filter_map(|(_, h)| h.sighting)
                 .collect();
-            if gate.check_team(&sightings) == WhistleVerdict::Ours {
-                return Some(true);
+            let start = held
+                .iter()
+                .map(|(_, h)| h.start_s)
+                .fold(f64::INFINITY, f64::min);
+            let end = start + f64::from(gate.team.hold_s);
+            match gate.call_team(&sightings, now >= end) {
+                Some(WhistleVerdict::Ours) => return Some((true, read)),
+                None => pending = Some(end),
+                Some(WhistleVerdict::NotOurs(_)) => {
+                    pending = None;
+                    rejected.retain(|(r, _)| held.iter().all(|(k, _)| k != r));
+                    rejected.append(&mut held);
+                }
             }
-            rejected.retain(|(r, _)| held.iter().all(|(k, _)| k != r));
-            rejected.append(&mut held);
         }
     }
-    Some(false)
+    Some((pending.is_some(), read))
 }
 
 /// How long `e` overlaps the interval grown by 0.1 s either side, s (negative: apart).
@@ -523,6 +589,7 @@ pub fn evaluate(
             distance_estimate_m: distance,
             kept_with_pose: verdict_with_pose,
             kept_without_pose: verdict_without_pose,
+            team_acts: team_verdict(gate, &views, team_robots).map(|v| v.0),
             robots: views,
         });
         bar.inc(1);
@@ -576,7 +643,7 @@ pub fn evaluate(
         let rows: Vec<&&SceneResult> = test.iter().filter(|r| r.on_own_field == own).collect();
         (rows.iter().filter(|r| r.detected).count(), rows.len())
     };
-    let (team_own, team_other) = team_counts(gate, &test, team_robots);
+    let (team_own, team_other, team_announcements) = team_counts(gate, &test, team_robots);
     let team_sweep = if sweep.is_empty() {
         Vec::new()
     } else {
@@ -585,11 +652,12 @@ pub fn evaluate(
             .into_iter()
             .map(|team| {
                 let g = WhistleGate { team, ..*gate };
-                let (own_kept, other_rejected) = team_counts(&g, &test, team_robots);
+                let (own_kept, other_rejected, announcements) = team_counts(&g, &test, team_robots);
                 SweepRow {
                     team: TeamSettings::of(&g),
                     own_kept,
                     other_rejected,
+                    announcements,
                 }
             })
             .collect()
@@ -616,6 +684,7 @@ pub fn evaluate(
         team_robots,
         team_own_kept: team_own,
         team_other_rejected: team_other,
+        team_announcements,
         team_sweep,
         results,
     })
@@ -627,17 +696,18 @@ fn team_counts(
     gate: &WhistleGate,
     scenes: &[&SceneResult],
     team_robots: usize,
-) -> ((usize, usize), (usize, usize)) {
-    let (mut own, mut other) = ((0, 0), (0, 0));
+) -> ((usize, usize), (usize, usize), usize) {
+    let (mut own, mut other, mut read) = ((0, 0), (0, 0), 0);
     for r in scenes {
-        let Some(ours) = team_verdict(gate, &r.robots, team_robots) else {
+        let Some((ours, n)) = team_verdict(gate, &r.robots, team_robots) else {
             continue;
         };
         let t = if r.on_own_field { &mut own } else { &mut other };
         t.0 += usize::from(ours == r.on_own_field);
         t.1 += 1;
+        read += n;
     }
-    (own, other)
+    (own, other, read)
 }
 
 /// The gate `hall-eval` tests with: the SPL field, as team-comms configures it by default.
@@ -656,6 +726,13 @@ pub fn markdown(r: &Report) -> String {
         }
     };
     let opt = |v: Option<f32>| v.map_or("-".into(), |v| format!("{v:.1}"));
+    let per_whistle = |n: usize, whistles: usize| {
+        if whistles == 0 {
+            "-".to_string()
+        } else {
+            format!("{:.2}", n as f64 / whistles as f64)
+        }
+    };
     s += &format!(
         "{} scenes, {} in the {:?} half. Gate: margin {} m, distance tolerance x{}, min direction confidence {}, team model {:?}. Distance model used: ln d = {:.3} + {:.3} coherence + {:.4} level_db; fitted on the fit half: {}\n\n",
         r.scenes,
@@ -701,27 +778,35 @@ pub fn markdown(r: &Report) -> String {
     );
     if r.team_own_kept.1 + r.team_other_rejected.1 > 0 {
         s += &format!(
-            "\nTeam of {} robots (whistles two or more of them detected; kept = the team acts): own field kept {}, other fields rejected {}.\n",
+            "\nTeam of {} robots (whistles two or more of them detected; kept = the team acts): own field kept {}, other fields rejected {}; {} announcements read per whistle.\n",
             r.team_robots,
             pct(r.team_own_kept),
-            pct(r.team_other_rejected)
+            pct(r.team_other_rejected),
+            per_whistle(
+                r.team_announcements,
+                r.team_own_kept.1 + r.team_other_rejected.1
+            )
         );
     }
     if !r.team_sweep.is_empty() {
-        s += "\n| bearing_right | bearing_kappa | distance_sigma | loudness_sigma | rival_right | min_ours | own field kept | other fields rejected |\n|---|---|---|---|---|---|---|---|\n";
+        s += "\n| bearing_right | bearing_kappa | distance_sigma | loudness_sigma | rival_right | bearing_range_m | min_ours | sure_ours | hold_s | own field kept | other fields rejected | announcements per whistle |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         for row in &r.team_sweep {
             let t = &row.team;
             s += &format!(
-                "| {} | {} | {} | {} | {}:{} | {} | {} | {} |\n",
+                "| {} | {} | {} | {} | {}:{} | {} | {} | {} | {} | {} | {} | {} |\n",
                 t.bearing_right,
                 t.bearing_kappa,
                 t.distance_sigma,
                 t.loudness_sigma,
                 t.rival_right[0],
                 t.rival_right[1],
+                t.bearing_range_m,
                 t.min_ours,
+                t.sure_ours,
+                t.hold_s,
                 pct(row.own_kept),
-                pct(row.other_rejected)
+                pct(row.other_rejected),
+                per_whistle(row.announcements, row.own_kept.1 + row.other_rejected.1)
             );
         }
     }
@@ -731,6 +816,11 @@ pub fn markdown(r: &Report) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Whether the team acts on the scene (None: no team decision).
+    fn acts(gate: &WhistleGate, views: &[RobotResult], team_robots: usize) -> Option<bool> {
+        team_verdict(gate, views, team_robots).map(|v| v.0)
+    }
 
     /// Robot at (x, y) facing +x that heard a whistle at `target` `start_s` into the scene,
     /// from the right direction and distance, with direction confidence `confidence`.
@@ -787,6 +877,42 @@ mod tests {
     }
 
     #[test]
+    fn an_unsure_team_reads_the_announcements_that_arrive_within_its_hold() {
+        let mut gate = default_gate();
+        gate.team.sure_ours = 0.5;
+        gate.team.hold_s = 0.5;
+        // Robots 0 and 1 on the line toward the next field's whistle, no distance: unsure.
+        // Robot 2 hears it `late_s` later from (3, -3), which places it.
+        let next = (11.9, 1.0);
+        let scene = |late_s: f64| -> Vec<RobotResult> {
+            [
+                (-4.0, 1.0, 1.0),
+                (-1.0, 0.8, 1.0),
+                (3.0, -3.0, 1.0 + late_s),
+            ]
+            .iter()
+            .map(|&(x, y, t)| {
+                let mut v = view(x, y, next, t, 0.2);
+                v.event.as_mut().unwrap().distance_m = None;
+                judged(&mut v);
+                v
+            })
+            .collect()
+        };
+        let s = scene(0.1);
+        let pair: Vec<Sighting> = s[..2].iter().filter_map(|v| v.sighting).collect();
+        assert_eq!(gate.call_team(&pair, false), None, "the premise: unsure");
+        // Within the hold: all three read, not ours.
+        assert_eq!(team_verdict(&gate, &s, 7), Some((false, 3)));
+        // Robot 2's announcement arrives after the hold (start + 0.15 s + 2 x 25 ms > 1.5 s):
+        // the team acted on the pair.
+        assert_eq!(team_verdict(&gate, &scene(0.4), 7), Some((true, 2)));
+        // Without the hold (sure = min) the pair decides at once.
+        gate.team.sure_ours = gate.team.min_ours;
+        assert_eq!(team_verdict(&gate, &s, 7), Some((true, 2)));
+    }
+
+    #[test]
     fn the_team_decides_on_its_first_two_keepers_as_team_comms_does() {
         let gate = default_gate();
         let robots = [(-2.0, -2.5), (3.0, -1.0), (0.0, 3.0)];
@@ -799,26 +925,26 @@ mod tests {
         };
         // Unsure bearings (each robot keeps it alone) that meet on the next field: the team
         // does not act; on our referee at (2, -3) it does.
-        assert_eq!(team_verdict(&gate, &team((11.9, 1.0)), 7), Some(false));
-        assert_eq!(team_verdict(&gate, &team((2.0, -3.0)), 7), Some(true));
+        assert_eq!(acts(&gate, &team((11.9, 1.0)), 7), Some(false));
+        assert_eq!(acts(&gate, &team((2.0, -3.0)), 7), Some(true));
         // The third robot's bearing is wrong but comes last: the first two decide.
         let mut ours = team((2.0, -3.0));
         ours[2].event.as_mut().unwrap().azimuth_deg = Some(170.0);
         judged(&mut ours[2]);
-        assert_eq!(team_verdict(&gate, &ours, 7), Some(true));
+        assert_eq!(acts(&gate, &ours, 7), Some(true));
         // A third keeper that heard the next field's whistle after the first two heard ours is
         // not among the two (the posterior would shrug it off anyway, as above).
         let mut late = team((2.0, -3.0));
         late[2] = view(0.0, 3.0, (11.9, 1.0), 1.5, 0.2);
-        assert_eq!(team_verdict(&gate, &late, 7), Some(true));
+        assert_eq!(acts(&gate, &late, 7), Some(true));
         // One robot on the team, or one detection: no team decision.
-        assert_eq!(team_verdict(&gate, &team((2.0, -3.0)), 1), None);
+        assert_eq!(acts(&gate, &team((2.0, -3.0)), 1), None);
         let mut one = team((2.0, -3.0));
         one[1].event = None;
         one[2].event = None;
         judged(&mut one[1]);
         judged(&mut one[2]);
-        assert_eq!(team_verdict(&gate, &one, 7), None);
+        assert_eq!(acts(&gate, &one, 7), None);
         // Two detections, but one robot's own confident test rejects it: one keeper, no act.
         let mut far = team((2.0, -3.0));
         far.truncate(2);
@@ -826,7 +952,7 @@ mod tests {
         e.direction_confidence = Some(0.9);
         e.distance_m = Some(12.0);
         judged(&mut far[0]);
-        assert_eq!(team_verdict(&gate, &far, 7), Some(false));
+        assert_eq!(acts(&gate, &far, 7), Some(false));
     }
 
     #[test]
@@ -850,8 +976,8 @@ mod tests {
                 })
                 .collect()
         };
-        assert_eq!(team_verdict(&gate, &both(true), 7), Some(true));
-        assert_eq!(team_verdict(&gate, &both(false), 7), Some(false));
+        assert_eq!(acts(&gate, &both(true), 7), Some(true));
+        assert_eq!(acts(&gate, &both(false), 7), Some(false));
     }
 
     #[test]
@@ -866,6 +992,17 @@ mod tests {
         assert_eq!(models[4].rival_right, [0.0, 0.0]);
         assert!(models.iter().all(|m| m.bearing_kappa == base.bearing_kappa));
         assert_eq!(TeamSweep::parse("").unwrap().models(&base), vec![base]);
+        // `--team`: one value per key, or an error.
+        let one = TeamSweep::parse("hold_s=0.3; sure_ours=0.2; bearing_range_m=10").unwrap();
+        let m = one.single(&base).unwrap();
+        assert_eq!((m.hold_s, m.sure_ours, m.bearing_range_m), (0.3, 0.2, 10.0));
+        // No fall-off is an infinite range; no other setting may be infinite.
+        let flat = TeamSweep::parse("bearing_range_m=inf")
+            .unwrap()
+            .single(&base);
+        assert_eq!(flat.unwrap().bearing_range_m, f32::INFINITY);
+        assert!(TeamSweep::parse("min_ours=inf").is_err());
+        assert!(sweep.single(&base).is_err());
         for bad in [
             "min_ours",
             "kappa=3",

@@ -210,9 +210,14 @@ enum Command {
         /// direction, `first,second`.
         #[arg(long, value_delimiter = ',', num_args = 2)]
         rival_right: Option<Vec<f32>>,
+        /// Team test: the team model, `key=v;key=v` with the keys of `--team-sweep`, one value
+        /// each (after the flags above).
+        #[arg(long, value_parser = hall::TeamSweep::parse)]
+        team: Option<hall::TeamSweep>,
         /// Also score these team models on the same detections, every combination:
         /// `key=v,v;key=v` with keys bearing_right, bearing_kappa, distance_sigma,
-        /// loudness_sigma, min_ours, rival_right (values `first:second`).
+        /// loudness_sigma, min_ours, rival_right (values `first:second`), bearing_range_m,
+        /// sure_ours, hold_s.
         #[arg(long, value_parser = hall::TeamSweep::parse)]
         team_sweep: Option<hall::TeamSweep>,
     },
@@ -261,6 +266,7 @@ fn main() -> ExitCode {
             loudness_sigma,
             min_ours,
             rival_right,
+            team,
             team_sweep,
         } => {
             let mut gate = hall::default_gate();
@@ -277,15 +283,24 @@ fn main() -> ExitCode {
             if let Some(r) = rival_right {
                 t.rival_right = [r[0], r[1]];
             }
-            run_hall_eval(
-                &args.detector,
-                &scenes,
-                per_scene,
-                half,
-                team_robots,
-                &gate,
-                &team_sweep.unwrap_or_default(),
-            )
+            let model = team.map(|m| m.single(t)).transpose();
+            match model {
+                Ok(m) => {
+                    if let Some(m) = m {
+                        gate.team = m;
+                    }
+                    run_hall_eval(
+                        &args.detector,
+                        &scenes,
+                        per_scene,
+                        half,
+                        team_robots,
+                        &gate,
+                        &team_sweep.unwrap_or_default(),
+                    )
+                }
+                Err(e) => Err(e.context("--team")),
+            }
         }
         Command::Plot {
             file,

@@ -1,9 +1,11 @@
 //! The team test's cost: `TeamModel::ours_probability` (a posterior over a 0.5 m grid of a
 //! 50 x 50 m square) for 2, 4 and 7 robots' sightings, with and without their two rival
-//! directions each (every rival adds a von Mises term per grid cell). team-comms runs it once per
-//! agreement, in its event loop. Prints the median of `BENCH_ITERATIONS` (default 200) runs of
-//! each case, measured side by side in one process, and each with-rivals case's ratio to the
-//! case without.
+//! directions each (every rival adds a von Mises term per grid cell), and with the rivals under
+//! the shipped model (its bearings' fall-off with distance, `bearing_range_m`, adds a division
+//! per sighting and cell). team-comms runs it once per agreement, and again for every
+//! announcement while it is unsure, in its event loop. Prints the median of
+//! `BENCH_ITERATIONS` (default 200) runs of each case, measured side by side in one process,
+//! and each case's ratio to the case without rivals.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -32,8 +34,7 @@ fn sightings(n: usize, rivals: bool) -> Vec<Sighting> {
         .collect()
 }
 
-fn median_us(iterations: usize, s: &[Sighting]) -> f64 {
-    let model = TeamModel::default();
+fn median_us(iterations: usize, model: &TeamModel, s: &[Sighting]) -> f64 {
     let mut t: Vec<f64> = (0..iterations)
         .map(|_| {
             let start = Instant::now();
@@ -50,19 +51,34 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(200);
-    println!("| sightings | without rivals, median | with 2 rivals each, median | ratio |");
-    println!("|---|---|---|---|");
+    // The model without the fall-off (as shipped before 2026-12-24, late), and the shipped one.
+    let shipped = TeamModel::default();
+    let flat = TeamModel {
+        bearing_range_m: f32::INFINITY,
+        ..shipped
+    };
+    println!(
+        "| sightings | without rivals, median | with 2 rivals each, median | ratio | rivals + fall-off {} m (shipped), median | ratio |",
+        shipped.bearing_range_m
+    );
+    println!("|---|---|---|---|---|---|");
     for n in [2, 4, 7] {
         let (plain, with) = (sightings(n, false), sightings(n, true));
-        // Interleaved rounds, so both cases see the same machine load.
-        let (mut a, mut b) = (Vec::new(), Vec::new());
+        // Interleaved rounds, so all cases see the same machine load.
+        let (mut a, mut b, mut c) = (Vec::new(), Vec::new(), Vec::new());
         for _ in 0..5 {
-            a.push(median_us(iterations / 5 + 1, &plain));
-            b.push(median_us(iterations / 5 + 1, &with));
+            a.push(median_us(iterations / 5 + 1, &flat, &plain));
+            b.push(median_us(iterations / 5 + 1, &flat, &with));
+            c.push(median_us(iterations / 5 + 1, &shipped, &with));
         }
-        a.sort_by(f64::total_cmp);
-        b.sort_by(f64::total_cmp);
-        let (a, b) = (a[2], b[2]);
-        println!("| {n} | {a:.0} us | {b:.0} us | x{:.2} |", b / a);
+        for v in [&mut a, &mut b, &mut c] {
+            v.sort_by(f64::total_cmp);
+        }
+        let (a, b, c) = (a[2], b[2], c[2]);
+        println!(
+            "| {n} | {a:.0} us | {b:.0} us | x{:.2} | {c:.0} us | x{:.2} |",
+            b / a,
+            c / a
+        );
     }
 }

@@ -13,8 +13,11 @@
 //!    directions (rivals: a reflection often wins) with a smaller one, and anything otherwise
 //!    (reverberation turns far bearings nearly random); the distance estimates share one unknown factor, the
 //!    whistle's loudness, so their *ratios* say where it was even when the referee blows
-//!    softly or hard. When less than [`TeamModel::min_ours`] of the posterior lies on our
-//!    carpet (grown by the margin), the whistle is another field's.
+//!    softly or hard. A far whistle's bearings are less often right
+//!    ([`TeamModel::bearing_range_m`]), so bearings that meet nowhere say "far". When less than
+//!    [`TeamModel::min_ours`] of the posterior lies on our carpet (grown by the margin), the
+//!    whistle is another field's; below [`TeamModel::sure_ours`] the team is unsure and waits
+//!    for more robots' sightings, up to [`TeamModel::hold_s`] ([`WhistleGate::call_team`]).
 //! 2. **Bearing and distance**: one robot's confident ray leaves the carpet after `t_out`
 //!    metres; a whistle estimated to be farther than that (allowing for the estimate's error,
 //!    [`WhistleGate::distance_tolerance`]) is beyond the edge of our field. A ray that never
@@ -151,10 +154,10 @@ pub struct WhistleGate {
 /// must be that the whistle was on our field.
 ///
 /// The defaults were chosen on the fit half of the simulated hall's 7-robot scenes
-/// (`models/whistle/hall/README.md`, "The team's posterior"; `min_ours` 0.02 in "Two whistles
-/// heard as one"; `rival_right` and `bearing_kappa` 200 in "Rival directions in the team
-/// message": each time the most rejection with every own whistle acted on); nothing was
-/// chosen on the test half.
+/// (`models/whistle/hall/README.md`, "The team's posterior"; `rival_right` and `bearing_kappa`
+/// 200 in "Rival directions in the team message"; `min_ours`, `sure_ours`, `hold_s` and
+/// `bearing_range_m` in "An unsure team waits": each time the most rejection at the most own
+/// whistles acted on); nothing was chosen on the test half.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TeamModel {
     /// Chance that a robot's bearing points at the whistle; otherwise it points anywhere.
@@ -178,6 +181,18 @@ pub struct TeamModel {
     /// (von Mises about it, the same `bearing_kappa`). A sighting without that rival gives
     /// its chance to "anywhere". `bearing_right` plus these is at most 1.
     pub rival_right: [f32; 2],
+    /// How the chances fall with distance: a whistle r metres from the robot is in one of its
+    /// directions with the chances above times `range / (range + r)` (a far whistle reaches the
+    /// microphones mostly as reverberation). Infinite: they do not fall.
+    pub bearing_range_m: f32,
+    /// The team acts on the first two robots' agreement at once only when at least this
+    /// share of the posterior lies on our carpet; between [`TeamModel::min_ours`] and this it
+    /// waits up to [`TeamModel::hold_s`] for more robots' sightings, each one a new look
+    /// ([`WhistleGate::call_team`]). Equal to `min_ours`: no waiting.
+    pub sure_ours: f32,
+    /// How long after the whistle's start (the agreement's earliest detection) an unsure
+    /// team waits for more sightings before it acts on what it has, s.
+    pub hold_s: f32,
 }
 
 impl Default for TeamModel {
@@ -189,14 +204,17 @@ impl Default for TeamModel {
             loudness_sigma: 0.4,
             extent_m: 25.0,
             step_m: 0.5,
-            min_ours: 0.02,
+            min_ours: 0.05,
             rival_right: [0.2, 0.1],
+            bearing_range_m: 30.0,
+            sure_ours: 0.1,
+            hold_s: 0.3,
         }
     }
 }
 
-/// One sighting's bearing model: the density of "anywhere" (per radian), and for each
-/// direction the whistle may be in, (cos, sin, peak density).
+/// One sighting's bearing model: the chance that the whistle is in one of its directions,
+/// and for each direction, (cos, sin, peak density).
 type Lobes = (f64, Vec<(f64, f64, f64)>);
 
 /// Closer than this to a robot, its bearing says nothing and its distance is this (m).
@@ -251,15 +269,24 @@ impl TeamModel {
                         dirs.push((unit(b), qr));
                     }
                 }
-                let rest = 1.0 - dirs.iter().map(|d| d.1).sum::<f64>();
+                let lobe_total = dirs.iter().map(|d| d.1).sum::<f64>();
                 let dirs = dirs
                     .into_iter()
                     .filter(|d| d.1 > 0.0)
                     .map(|((c, sn), w)| (c, sn, w * unit_peak))
                     .collect();
-                (rest.max(0.0) / core::f64::consts::TAU, dirs)
+                (lobe_total, dirs)
             })
             .collect();
+        // How a direction's chances fall with the whistle's distance r: range / (range + r).
+        let range = f64::from(self.bearing_range_m);
+        let near_share = |r: f64| {
+            if range.is_finite() && range > 0.0 {
+                range / (range + r)
+            } else {
+                1.0
+            }
+        };
         let (hx, hy) = field.half(margin_m);
         let mut log_post = Vec::with_capacity(n * n);
         let mut best = f64::NEG_INFINITY;
@@ -268,17 +295,18 @@ impl TeamModel {
             for j in 0..n {
                 let y = f64::from(-self.extent_m) + j as f64 * f64::from(self.step_m);
                 let (mut l, mut su, mut suu) = (0.0f64, 0.0f64, 0.0f64);
-                for (s, (anywhere, dirs)) in sightings.iter().zip(&lobes) {
+                for (s, (lobe_total, dirs)) in sightings.iter().zip(&lobes) {
                     let (dx, dy) = (x - f64::from(s.x_m), y - f64::from(s.y_m));
                     let r = dx.hypot(dy);
-                    let mut p = *anywhere;
+                    let h = near_share(r);
+                    let mut p = (1.0 - h * lobe_total).max(0.0) / core::f64::consts::TAU;
                     for &(c, sn, peak) in dirs {
                         let cos_off = if r < f64::from(NEAR_M) {
                             1.0
                         } else {
                             (dx * c + dy * sn) / r
                         };
-                        p += peak * (kappa * (cos_off - 1.0)).exp();
+                        p += h * peak * (kappa * (cos_off - 1.0)).exp();
                     }
                     l += p.ln();
                     if let Some(d) = s.distance_m {
@@ -389,14 +417,24 @@ impl WhistleGate {
     /// than two sightings are no team evidence (each robot's own [`WhistleGate::check`] has
     /// judged its sighting already): ours.
     pub fn check_team(&self, sightings: &[Sighting]) -> WhistleVerdict {
+        self.call_team(sightings, true)
+            .unwrap_or(WhistleVerdict::Ours)
+    }
+
+    /// The team's call on the sightings it holds so far: not ours below
+    /// [`TeamModel::min_ours`], ours from [`TeamModel::sure_ours`] on, and in between ours
+    /// only once the hold is over (`hold_over`); `None`: wait for more sightings. Fewer than
+    /// two sightings, or no posterior, are no team evidence: ours.
+    pub fn call_team(&self, sightings: &[Sighting], hold_over: bool) -> Option<WhistleVerdict> {
         if sightings.len() < 2 {
-            return WhistleVerdict::Ours;
+            return Some(WhistleVerdict::Ours);
         }
         match self.ours_probability(sightings) {
-            Some(p) if p < f64::from(self.team.min_ours) => {
-                WhistleVerdict::NotOurs("the team's sightings put it off our field")
-            }
-            _ => WhistleVerdict::Ours,
+            Some(p) if p < f64::from(self.team.min_ours) => Some(WhistleVerdict::NotOurs(
+                "the team's sightings put it off our field",
+            )),
+            Some(p) if !hold_over && p < f64::from(self.team.sure_ours) => None,
+            _ => Some(WhistleVerdict::Ours),
         }
     }
 
@@ -499,6 +537,9 @@ mod tests {
             step_m: 0.5,
             min_ours: 0.01,
             rival_right: [0.0, 0.0],
+            bearing_range_m: f32::INFINITY,
+            sure_ours: 0.01,
+            hold_s: 0.0,
         };
         g
     }
@@ -622,6 +663,72 @@ mod tests {
         // Every robot about as far from it, at any loudness: far away, most likely not
         // on our field.
         assert!(g.ours_probability(&s(9.0, 9.5)).unwrap() < g.team.min_ours as f64 * 4.0);
+    }
+
+    #[test]
+    fn an_unsure_team_waits_for_more_sightings_until_its_hold_is_over() {
+        let mut g = team_gate();
+        g.team.sure_ours = 0.5;
+        // Two unsure robots on the line toward the next field's whistle: their bearings barely
+        // cross, and the posterior is between min_ours and sure_ours.
+        let next = (11.9, 1.0);
+        let pair = [sees(-4.0, 1.0, next, None), sees(-1.0, 0.8, next, None)];
+        let p = g.ours_probability(&pair).unwrap();
+        assert!((0.01..0.5).contains(&p), "{p}");
+        assert_eq!(g.call_team(&pair, false), None);
+        assert_eq!(g.call_team(&pair, true), Some(WhistleVerdict::Ours));
+        assert_eq!(g.check_team(&pair), WhistleVerdict::Ours);
+        // A third robot off the line places it: not ours, hold or not.
+        let three = [pair[0], pair[1], sees(3.0, -3.0, next, None)];
+        for over in [false, true] {
+            assert!(matches!(
+                g.call_team(&three, over),
+                Some(WhistleVerdict::NotOurs(_))
+            ));
+        }
+        // Sure from the start: ours at once. One sighting is no team evidence.
+        let side = (1.0, 3.5);
+        let sure = [
+            sees(-2.0, 0.0, side, Some(1.0)),
+            sees(3.0, -1.0, side, Some(1.0)),
+        ];
+        assert_eq!(g.call_team(&sure, false), Some(WhistleVerdict::Ours));
+        assert_eq!(g.call_team(&pair[..1], false), Some(WhistleVerdict::Ours));
+        // sure_ours = min_ours: never waits (the previous behaviour).
+        g.team.sure_ours = g.team.min_ours;
+        assert_eq!(g.call_team(&pair, false), Some(WhistleVerdict::Ours));
+    }
+
+    #[test]
+    fn bearings_that_meet_nowhere_say_far_when_far_bearings_are_less_often_right() {
+        let near = team_gate();
+        let mut ranged = team_gate();
+        ranged.team.bearing_range_m = 10.0;
+        // Four robots on our field whose bearings point every which way: reverberation.
+        let robots = [(-2.0, 0.0), (3.0, -1.0), (-3.5, 2.5), (1.0, 2.0)];
+        let scattered: Vec<Sighting> = robots
+            .iter()
+            .zip([0.3f32, 2.2, -1.9, -0.6])
+            .map(|(&(x, y), b)| Sighting {
+                bearing_rad: b,
+                ..sees(x, y, (0.0, 0.0), None)
+            })
+            .collect();
+        let (p_near, p_ranged) = (
+            near.ours_probability(&scattered).unwrap(),
+            ranged.ours_probability(&scattered).unwrap(),
+        );
+        // Right bearings everywhere: such a whistle is about as likely anywhere in the
+        // square, so our carpet keeps its share; with the fall-off it is more likely far.
+        assert!(p_ranged < 0.5 * p_near, "{p_ranged} {p_near}");
+        // Our referee on the side line, every bearing right: ours either way.
+        let side = robots.map(|(x, y)| sees(x, y, (1.0, 3.5), None));
+        assert!(ranged.ours_probability(&side).unwrap() > 0.5);
+        // A range far beyond the square is the model without the fall-off.
+        let mut huge = team_gate();
+        huge.team.bearing_range_m = 1e9;
+        let p_huge = huge.ours_probability(&scattered).unwrap();
+        assert!((p_huge - p_near).abs() < 1e-6 * p_near, "{p_huge} {p_near}");
     }
 
     #[test]
