@@ -97,6 +97,8 @@ pub struct Stats {
     /// Whistles (own or a teammate's, or a team agreement) whose bearing or distance put them
     /// off our field.
     pub whistles_not_ours: u64,
+    /// Team agreements on a whistle the team was unsure of, held for more sightings.
+    pub whistles_held: u64,
     pub rollbacks: u64,
 }
 

@@ -239,7 +239,7 @@ impl WhistlePolicy {
             agreement: None,
             rejected: false,
         };
-        self.unsure = None;
+        let was_unsure = self.unsure.take();
         if !self.matters(gc, now_ns) {
             return outcome;
         }
@@ -279,6 +279,9 @@ impl WhistlePolicy {
                         supporters = a.supporters,
                         "unsure whether the whistle is ours: waiting for more sightings"
                     );
+                    if was_unsure.is_none_or(|u| u.time_ns != a.time_ns) {
+                        stats.whistles_held += 1;
+                    }
                     self.unsure = Some(Unsure {
                         time_ns: a.time_ns,
                         until_ns,

@@ -1495,6 +1495,12 @@ fn unsure_robots_then_a_later_look(
         .filter(|(_, b)| TeamMessage::parse(b).unwrap().whistle.is_some())
         .map(|(p, _)| *p)
         .collect();
+    // Robot 1 held the agreement once (however many looks it took).
+    assert_eq!(
+        sim.robots[0].stats.whistles_held, 1,
+        "{:?}",
+        sim.robots[0].stats
+    );
     (during, sim.state_of(1), senders)
 }
 

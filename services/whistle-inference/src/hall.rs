@@ -372,7 +372,8 @@ fn robot_views(
 }
 
 /// When a robot's whistle announcement reaches its teammates after the whistle's start, s:
-/// the onset after the debounce (3 frames of 32 ms) plus a Wi-Fi hop...
+/// the onset after the debounce (3 hops of 10.7 ms and the 21 ms window), audio buffering and
+/// a Wi-Fi hop, taken on the late side...
 const ANNOUNCE_DELAY_S: f64 = 0.15;
 /// ...plus team-comms' backoff per rank among the active players (`budget.backoff_per_rank_ms`
 /// default): robot k of a scene (player k + 1) speaks k x 25 ms later.
