@@ -205,6 +205,8 @@ pub struct SweepRow {
     pub other_rejected: (usize, usize),
     /// Announcements the team read before it decided, over all those whistles.
     pub announcements: usize,
+    /// Whistles on which the robots' own calls differ ([`team_splits`]).
+    pub splits: usize,
 }
 
 /// One scene's outcome.
@@ -307,6 +309,8 @@ pub struct Report {
     pub team_other_rejected: (usize, usize),
     /// Announcements the team read before it decided, over all those whistles.
     pub team_announcements: usize,
+    /// Whistles on which the robots' own calls differ: the team splits.
+    pub team_splits: usize,
     /// `--team-sweep`: the same team decisions under other team models.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub team_sweep: Vec<SweepRow>,
@@ -395,12 +399,45 @@ fn team_verdict(
     views: &[RobotResult],
     team_robots: usize,
 ) -> Option<(bool, usize)> {
+    verdict_of(gate, views, team_robots, None)
+}
+
+/// How soon a robot's own whistle reaches its own team-comms after the whistle's start, s
+/// (the onset after the debounce, no backoff, no Wi-Fi).
+const OWN_ONSET_S: f64 = 0.05;
+
+/// Whether the team's robots can decide differently on the scene's whistle: each robot makes
+/// its own call, from its own detection (at once) and its teammates' announcements (as they
+/// arrive). `true` when some robot acts and another does not: the team splits (the robots
+/// that move in SET are penalised, the others lose the kick-off).
+fn team_splits(gate: &WhistleGate, views: &[RobotResult], team_robots: usize) -> bool {
+    let n = views.len().min(team_robots);
+    let mut calls =
+        (0..n).filter_map(|listener| verdict_of(gate, views, team_robots, Some(listener)));
+    calls
+        .next()
+        .is_some_and(|first| calls.any(|c| c.0 != first.0))
+}
+
+/// [`team_verdict`] as `listener` sees it (its own events at [`OWN_ONSET_S`]); `None`: as a
+/// robot that heard nothing itself.
+fn verdict_of(
+    gate: &WhistleGate,
+    views: &[RobotResult],
+    team_robots: usize,
+    listener: Option<usize>,
+) -> Option<(bool, usize)> {
     let views = &views[..views.len().min(team_robots)];
     if views.iter().filter(|v| v.event.is_some()).count() < 2 {
         return None;
     }
-    let arrival =
-        |k: usize, h: &Heard| h.start_s + ANNOUNCE_DELAY_S + BACKOFF_PER_RANK_S * k as f64;
+    let arrival = |k: usize, h: &Heard| {
+        if Some(k) == listener {
+            h.start_s + OWN_ONSET_S
+        } else {
+            h.start_s + ANNOUNCE_DELAY_S + BACKOFF_PER_RANK_S * k as f64
+        }
+    };
     let mut heard: Vec<(usize, &Heard)> = views
         .iter()
         .enumerate()
@@ -644,7 +681,8 @@ pub fn evaluate(
         let rows: Vec<&&SceneResult> = test.iter().filter(|r| r.on_own_field == own).collect();
         (rows.iter().filter(|r| r.detected).count(), rows.len())
     };
-    let (team_own, team_other, team_announcements) = team_counts(gate, &test, team_robots);
+    let (team_own, team_other, team_announcements, team_splits) =
+        team_counts(gate, &test, team_robots);
     let team_sweep = if sweep.is_empty() {
         Vec::new()
     } else {
@@ -653,12 +691,14 @@ pub fn evaluate(
             .into_iter()
             .map(|team| {
                 let g = WhistleGate { team, ..*gate };
-                let (own_kept, other_rejected, announcements) = team_counts(&g, &test, team_robots);
+                let (own_kept, other_rejected, announcements, splits) =
+                    team_counts(&g, &test, team_robots);
                 SweepRow {
                     team: TeamSettings::of(&g),
                     own_kept,
                     other_rejected,
                     announcements,
+                    splits,
                 }
             })
             .collect()
@@ -686,6 +726,7 @@ pub fn evaluate(
         team_own_kept: team_own,
         team_other_rejected: team_other,
         team_announcements,
+        team_splits,
         team_sweep,
         results,
     })
@@ -697,8 +738,8 @@ fn team_counts(
     gate: &WhistleGate,
     scenes: &[&SceneResult],
     team_robots: usize,
-) -> ((usize, usize), (usize, usize), usize) {
-    let (mut own, mut other, mut read) = ((0, 0), (0, 0), 0);
+) -> ((usize, usize), (usize, usize), usize, usize) {
+    let (mut own, mut other, mut read, mut splits) = ((0, 0), (0, 0), 0, 0);
     for r in scenes {
         let Some((ours, n)) = team_verdict(gate, &r.robots, team_robots) else {
             continue;
@@ -707,8 +748,9 @@ fn team_counts(
         t.0 += usize::from(ours == r.on_own_field);
         t.1 += 1;
         read += n;
+        splits += usize::from(team_splits(gate, &r.robots, team_robots));
     }
-    (own, other, read)
+    (own, other, read, splits)
 }
 
 /// The gate `hall-eval` tests with: the SPL field, as team-comms configures it by default.
@@ -779,22 +821,23 @@ pub fn markdown(r: &Report) -> String {
     );
     if r.team_own_kept.1 + r.team_other_rejected.1 > 0 {
         s += &format!(
-            "\nTeam of {} robots (whistles two or more of them detected; kept = the team acts): own field kept {}, other fields rejected {}; {} announcements read per whistle.\n",
+            "\nTeam of {} robots (whistles two or more of them detected; kept = the team acts): own field kept {}, other fields rejected {}; {} announcements read per whistle; the robots' own calls differ on {} whistles.\n",
             r.team_robots,
             pct(r.team_own_kept),
             pct(r.team_other_rejected),
             per_whistle(
                 r.team_announcements,
                 r.team_own_kept.1 + r.team_other_rejected.1
-            )
+            ),
+            r.team_splits
         );
     }
     if !r.team_sweep.is_empty() {
-        s += "\n| bearing_right | bearing_kappa | distance_sigma | loudness_sigma | rival_right | bearing_range_m | min_ours | sure_ours | hold_s | own field kept | other fields rejected | announcements per whistle |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+        s += "\n| bearing_right | bearing_kappa | distance_sigma | loudness_sigma | rival_right | bearing_range_m | min_ours | sure_ours | hold_s | own field kept | other fields rejected | announcements per whistle | robots' calls differ |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         for row in &r.team_sweep {
             let t = &row.team;
             s += &format!(
-                "| {} | {} | {} | {} | {}:{} | {} | {} | {} | {} | {} | {} | {} |\n",
+                "| {} | {} | {} | {} | {}:{} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
                 t.bearing_right,
                 t.bearing_kappa,
                 t.distance_sigma,
@@ -807,7 +850,8 @@ pub fn markdown(r: &Report) -> String {
                 t.hold_s,
                 pct(row.own_kept),
                 pct(row.other_rejected),
-                per_whistle(row.announcements, row.own_kept.1 + row.other_rejected.1)
+                per_whistle(row.announcements, row.own_kept.1 + row.other_rejected.1),
+                row.splits
             );
         }
     }
@@ -908,9 +952,14 @@ mod tests {
         // Robot 2's announcement arrives after the hold (start + 0.15 s + 2 x 25 ms > 1.5 s):
         // the team acted on the pair.
         assert_eq!(team_verdict(&gate, &scene(0.4), 7), Some((true, 2)));
-        // Without the hold (sure = min) the pair decides at once.
+        // Every robot's own call agrees: robot 2 sees its own sighting at once and rejects, the
+        // others read it within the hold.
+        assert!(!team_splits(&gate, &s, 7));
+        // Without the hold (sure = min) the pair decides at once, and robot 2, whose own
+        // sighting and robot 0's meet off our field, does not act: the team splits.
         gate.team.sure_ours = gate.team.min_ours;
         assert_eq!(team_verdict(&gate, &s, 7), Some((true, 2)));
+        assert!(team_splits(&gate, &s, 7));
     }
 
     #[test]
