@@ -83,6 +83,11 @@ impl WhistleSources {
         self.gate.call_team(sightings, hold_over)
     }
 
+    /// The gate the configuration makes: its field, tolerances and team model.
+    pub fn gate(&self) -> &WhistleGate {
+        &self.gate
+    }
+
     /// How long an unsure team waits for more sightings after a whistle's start, ms.
     pub fn hold_ms(&self) -> u64 {
         self.config.team_hold_ms

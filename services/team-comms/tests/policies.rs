@@ -1443,7 +1443,6 @@ fn unsure_robots_then_a_later_look(
     late: (f32, f32),
     late_rejects: bool,
 ) -> (GameState, GameState, std::collections::BTreeSet<u8>) {
-    use refsense_spl::field::{Field, WhistleGate};
     let mut sim = Sim::new_in(league, players, hold_model);
     sim.set_state(State::Set);
     let target = (11.9f32, 1.0f32);
@@ -1456,11 +1455,14 @@ fn unsure_robots_then_a_later_look(
     let first = if players >= 4 { 3 } else { 2 };
     // The premise, with the same model: unsure with the first sightings; with 3's not ours,
     // or still unsure.
-    let mut gate = WhistleGate::new(Field::SPL_2025);
     let mut c = config(league);
     hold_model(&mut c);
-    gate.team.min_ours = c.field.team_min_ours;
-    gate.team.rival_right = c.field.team_rival_right;
+    let sources = team_comms::whistle_source::WhistleSources::new(c.field);
+    let gate = sources.gate();
+    let (min, sure) = (
+        f64::from(gate.team.min_ours),
+        f64::from(gate.team.sure_ours),
+    );
     let sightings: Vec<_> = robots
         .iter()
         .map(|&(_, x, y)| {
@@ -1470,9 +1472,9 @@ fn unsure_robots_then_a_later_look(
         .collect();
     let unsure = gate.ours_probability(&sightings[..first]).unwrap();
     let all = gate.ours_probability(&sightings).unwrap();
-    assert!((0.02..0.5).contains(&unsure), "first sightings: {unsure}");
-    assert_eq!(all < 0.02, late_rejects, "with robot 3's: {all}");
-    assert!(all < 0.5, "with robot 3's: {all}");
+    assert!((min..sure).contains(&unsure), "first sightings: {unsure}");
+    assert_eq!(all < min, late_rejects, "with robot 3's: {all}");
+    assert!(all < sure, "with robot 3's: {all}");
 
     for &(p, x, y) in robots.iter().filter(|r| r.0 <= players) {
         sim.pose(p, x, y, 0.0);
